@@ -1,0 +1,117 @@
+"""Throughput of the rollout engine against MuJoCo's own limits, measured side by side.
+
+Three rates on one model, batch and thread count, in env-steps per second:
+
+* ``engine``: :func:`hybridpg_mj.rollout.evaluate`, closed loop (feedback in numpy
+  between ``mujoco.batch`` steps);
+* ``open_loop``: ``mujoco.rollout`` with a fixed control sequence, the C limit;
+* ``python_loop``: one ``MjData`` per system and a plain Python ``mj_step`` loop with the
+  feedback computed per system — what one writes without a batch engine.
+
+``python_loop_rollout`` is also the reference that the engine must match exactly.
+"""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from hybridpg_mj.plants import MujocoPlant
+from hybridpg_mj.rollout import evaluate
+
+
+def python_loop_rollout(
+    plant: MujocoPlant,
+    K: np.ndarray,
+    x0: np.ndarray,
+    T: int,
+    Q: np.ndarray,
+    R: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-system ``mj_step`` loop; returns ``(X: (b, T+1, n), U: (b, T+1, p), raw cost (b,))``.
+
+    ``Q`` and ``R`` must be diagonal.  The raw cost is the sum before any stability
+    test; the arithmetic is the engine's, term by term, so results are equal exactly.
+    """
+    m, b = plant.model, K.shape[0]
+    x0 = np.broadcast_to(x0, (b, plant.n))
+    q, r = np.diag(Q), np.diag(R)
+    X = np.empty((b, T + 1, plant.n))
+    U = np.empty((b, T + 1, plant.p))
+    cost = np.empty(b)
+    data = mujoco.MjData(m)
+    for i in range(b):
+        mujoco.mj_resetData(m, data)
+        data.qpos[plant.qpos_ids] = x0[i, : plant.nq]
+        data.qvel[plant.qvel_ids] = x0[i, plant.nq :]
+        x = x0[i].copy()
+        acc_x, acc_u = np.zeros(plant.n), np.zeros(plant.p)
+        for t in range(T + 1):
+            u = K[i, :, 0] * x[0]
+            for j in range(1, plant.n):
+                u = u + K[i, :, j] * x[j]
+            u = -u
+            acc_x += q * x * x
+            acc_u += r * u * u
+            X[i, t], U[i, t] = x, u
+            if t == T:
+                break
+            data.ctrl[plant.ctrl_ids] = u
+            mujoco.mj_step(m, data)
+            x = np.concatenate([data.qpos[plant.qpos_ids], data.qvel[plant.qvel_ids]])
+        cost[i] = acc_x.sum() + acc_u.sum()
+    return X, U, cost
+
+
+def _stable_gains(plant: MujocoPlant, batch: int, rng: np.random.Generator) -> np.ndarray:
+    from hybridpg_mj.control import linearize, lqr
+
+    A, B = linearize(plant)
+    K = lqr(A, B, np.eye(plant.n), np.eye(plant.p)).K
+    return K[None] * (1.0 + 0.05 * rng.standard_normal((batch, 1, 1)))
+
+
+def run_bench(
+    plant: MujocoPlant, batch: int = 512, steps: int = 1000, threads: int = 2, seed: int = 0
+) -> dict:
+    """Measure the three rates in one run; returns the ``hybridpg bench`` JSON object."""
+    rng = np.random.default_rng(seed)
+    K = _stable_gains(plant, batch, rng)
+    x0 = np.array([0.1, 0.1, 0.0, 0.0])[: plant.n]
+    Q, R = np.eye(plant.n), np.eye(plant.p)
+
+    evaluate(plant, K, x0, 10, Q, R, threads=threads)  # builds and warms the batch
+    t0 = time.perf_counter()
+    evaluate(plant, K, x0, steps, Q, R, threads=threads)
+    engine = batch * steps / (time.perf_counter() - t0)
+
+    m = plant.model
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    data = mujoco.MjData(m)
+    state0 = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, data, state0, spec)
+    initial = np.tile(state0, (batch, 1))
+    control = 0.01 * rng.standard_normal((batch, steps, m.nu))
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    with mj_rollout.Rollout(nthread=threads) as roll:
+        roll.rollout(m, datas, initial, control[:, :10])  # warm the pool
+        t0 = time.perf_counter()
+        roll.rollout(m, datas, initial, control)
+        open_loop = batch * steps / (time.perf_counter() - t0)
+
+    t0 = time.perf_counter()
+    python_loop_rollout(plant, K, x0, steps, Q, R)
+    python_loop = batch * steps / (time.perf_counter() - t0)
+    return {
+        "engine_steps_per_s": engine,
+        "open_loop_steps_per_s": open_loop,
+        "python_loop_steps_per_s": python_loop,
+        "ratio_vs_open_loop": engine / open_loop,
+        "ratio_vs_python_loop": engine / python_loop,
+        "batch": batch,
+        "steps": steps,
+        "threads": threads,
+    }

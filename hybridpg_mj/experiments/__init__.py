@@ -1,0 +1,6 @@
+"""Experiments: the paper's figures as configurations, runs and result files."""
+
+
+def cli_commands() -> list:
+    """``register(subparsers)`` functions of the experiment subcommands."""
+    return []

@@ -1,0 +1,103 @@
+"""The plant interface: a batched discrete-time system ``x_{t+1} = F(x_t, u_t)``.
+
+Every plant has a state size ``n``, an input size ``p`` and a time step ``dt`` (s), and
+its equilibrium is the origin (``F(0, 0) = 0``).  The hot path does not call ``step`` in
+a loop: it asks for a :class:`Simulator`, which holds the state of ``b`` systems and
+advances them in place (for MuJoCo, inside ``mujoco.batch.Batch``).
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+
+
+class Simulator(abc.ABC):
+    """``b`` copies of one plant, advanced together."""
+
+    batch: int
+
+    @abc.abstractmethod
+    def set_state(self, X: np.ndarray) -> None:
+        """Set the state of every system, ``X: (b, n)``, and clear the fault flags."""
+
+    @abc.abstractmethod
+    def state(self) -> np.ndarray:
+        """Return a copy of the state, ``(b, n)``."""
+
+    @abc.abstractmethod
+    def step(self, U: np.ndarray) -> None:
+        """Advance every system one time step under inputs ``U: (b, p)``."""
+
+    @abc.abstractmethod
+    def faulted(self) -> np.ndarray:
+        """``(b,)`` bool: systems whose simulator failed since ``set_state``.
+
+        A fault means the state it reports is no longer the plant's: MuJoCo, for one,
+        resets a simulation to its initial state when accelerations blow up.
+        """
+
+
+class Plant(abc.ABC):
+    """A discrete-time plant with state size ``n``, input size ``p`` and step ``dt``."""
+
+    name: str
+    n: int
+    p: int
+    dt: float
+
+    @abc.abstractmethod
+    def simulator(self, batch: int, threads: int | None = None) -> Simulator:
+        """A simulator of ``batch`` copies, using up to ``threads`` threads."""
+
+    def step(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """One step of the dynamics, ``X: (b, n), U: (b, p) -> (b, n)``.
+
+        Non-finite rows are returned where the simulator faulted.
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        U = np.atleast_2d(np.asarray(U, dtype=float))
+        sim = self.simulator(X.shape[0])
+        sim.set_state(X)
+        sim.step(U)
+        out = sim.state()
+        out[sim.faulted()] = np.nan
+        return out
+
+    def describe(self) -> dict:
+        """JSON-ready description of the plant (name, sizes, time step)."""
+        return {"name": self.name, "n": self.n, "p": self.p, "dt": self.dt}
+
+
+class NumpySimulator(Simulator):
+    """Simulator for plants whose one-step map is a vectorised numpy function."""
+
+    def __init__(self, plant: NumpyPlant, batch: int):
+        self._plant = plant
+        self.batch = batch
+        self._X = np.zeros((batch, plant.n))
+
+    def set_state(self, X: np.ndarray) -> None:
+        self._X = np.array(np.broadcast_to(X, (self.batch, self._plant.n)), dtype=float)
+
+    def state(self) -> np.ndarray:
+        return self._X.copy()
+
+    def step(self, U: np.ndarray) -> None:
+        with np.errstate(over="ignore", invalid="ignore"):
+            self._X = self._plant.transition(self._X, U)
+
+    def faulted(self) -> np.ndarray:
+        return np.zeros(self.batch, dtype=bool)
+
+
+class NumpyPlant(Plant):
+    """A plant defined by a vectorised ``transition(X, U)`` in numpy."""
+
+    @abc.abstractmethod
+    def transition(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """``X: (b, n), U: (b, p) -> (b, n)``."""
+
+    def simulator(self, batch: int, threads: int | None = None) -> Simulator:
+        return NumpySimulator(self, batch)

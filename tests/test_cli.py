@@ -1,0 +1,93 @@
+"""The CLI contracts: keys, strict JSON, one-line errors with exit status 2."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hybridpg_mj.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_linearize_contract(capsys):
+    code, out, _ = run(capsys, "linearize", "--json")
+    assert code == 0
+    obj = json.loads(out)
+    assert set(obj) == {"plant", "dt", "A", "B", "K_lin", "P", "spectral_radius"}
+    A, B, K = (np.array(obj[k]) for k in ("A", "B", "K_lin"))
+    rho = np.abs(np.linalg.eigvals(A - B @ K)).max()
+    assert rho == pytest.approx(obj["spectral_radius"]) and rho < 1
+
+
+def test_cost_of_k_lin_and_of_zero(capsys):
+    _, out, _ = run(capsys, "linearize", "--json", "--plant", "cartpole-analytic")
+    K = json.loads(out)["K_lin"]
+    code, out, _ = run(capsys, "cost", "--plant", "cartpole-analytic", "--K", json.dumps(K),
+                       "--json")
+    obj = json.loads(out)
+    assert code == 0 and obj["stabilised"] and obj["cost"] > 0
+    code, out, _ = run(capsys, "cost", "--K", "[[0, 0, 0, 0]]", "--json")
+    assert code == 0 and json.loads(out) == {"cost": None, "stabilised": False}
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["linearize", "--plant", "nope"], "unknown plant"),
+        (["linearize", "--mjcf", "/nonexistent/cartpole.xml"], "not found"),
+        (["cost", "--K", "[[1, 2]]"], "shape"),
+        (["cost", "--K", "[[1, 2, 3, NaN]]"], "non-finite"),
+        (["cost", "--K", "[[1, 2, 3, 4]]", "--x0", "[1, 2, 3, Infinity]"], "non-finite"),
+        (["cost", "--K", "[[1, 2, 3, 4]]", "--T", "0"], "> 0"),
+        (["cost", "--K", "[[1, 2, 3, 4]]", "--r", "[0]"], "positive definite"),
+        (["linearize", "--q", "[1, 1, 1, -1]"], "semidefinite"),
+        (["cost", "--K", "not json"], "JSON"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(capsys, argv, needle):
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and needle in err
+
+
+def test_malformed_mjcf_names_the_file(capsys, tmp_path):
+    bad = tmp_path / "broken.xml"
+    bad.write_text("<mujoco><worldbody><body></mujoco>")
+    code, _, err = run(capsys, "linearize", "--mjcf", str(bad))
+    assert code == 2 and "broken.xml" in err and len(err.strip().splitlines()) == 1
+
+
+def test_unstabilisable_mjcf_is_reported(capsys, tmp_path):
+    from hybridpg_mj.plants import model_path
+
+    xml = model_path("cartpole.xml").read_text().replace('gear="1"', 'gear="0"')
+    path = tmp_path / "no_input.xml"
+    path.write_text(xml)
+    code, _, err = run(capsys, "linearize", "--mjcf", str(path))
+    assert code == 2 and "not stabilisable" in err
+
+
+def test_console_script_runs_without_traceback(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "hybridpg_mj.cli", "cost", "--K", "[[1]]"],
+        capture_output=True, text=True, cwd=tmp_path,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_bench_contract(capsys):
+    code, out, _ = run(capsys, "bench", "--batch", "8", "--steps", "20", "--threads", "1",
+                       "--json")
+    obj = json.loads(out)
+    assert code == 0
+    assert set(obj) == {"engine_steps_per_s", "open_loop_steps_per_s", "python_loop_steps_per_s",
+                        "ratio_vs_open_loop", "ratio_vs_python_loop", "batch", "steps", "threads"}
+    assert obj["ratio_vs_open_loop"] == pytest.approx(
+        obj["engine_steps_per_s"] / obj["open_loop_steps_per_s"])
