@@ -15,7 +15,9 @@ A gain is *stabilising* from ``x_0`` when all three hold:
 3. converged: ``‖x_T‖ ≤ converge_rtol · ‖x_0‖``.
 
 A gain that is not stabilising has cost ``+inf``.  A pendulum that falls and keeps
-swinging below the cart is bounded but fails (3).
+swinging below the cart is bounded but fails (3).  ``truncated`` is the plain sum that
+Algorithm 2 observes (``+inf`` only where (1) or (2) failed): the search samples it,
+while ``costs`` is the cost of a gain judged as a controller.
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ class RolloutResult:
 
     costs: np.ndarray
     stabilised: np.ndarray
+    truncated: np.ndarray
+    """``(b,)`` the plain sum over t = 0..T (Algorithm 2's Ĉ): finite unless diverged."""
     diverged: np.ndarray
     """Left the bound, went non-finite or faulted in the simulator (a subset of ~stabilised)."""
     samples: int
@@ -120,6 +124,7 @@ def evaluate(
     acc_u = np.zeros((b, p))
     alive = np.ones(b, dtype=bool)
     all_alive = True
+    live = np.arange(b)
     X_all = np.empty((b, T + 1, n)) if trajectories else None
     U_all = np.empty((b, T + 1, p)) if trajectories else None
     with np.errstate(over="ignore", invalid="ignore"):
@@ -129,19 +134,28 @@ def evaluate(
                 u += cols[j] * x[:, j : j + 1]
             np.negative(u, out=u)
             if not all_alive:
-                u[~alive] = 0.0  # a diverged system coasts, so it stays bounded
+                u[~alive] = 0.0  # a diverged system is parked at the origin with u = 0
             acc_x += q_terms(x)
             acc_u += r_terms(u)
             if trajectories:
                 X_all[:, t], U_all[:, t] = x, u
             if t == T:
                 break
-            sim.step(u)
+            if all_alive:
+                sim.step(u)
+            elif live.size == 0:  # every system diverged: nothing left to simulate
+                if trajectories:
+                    X_all[:, t + 1 :], U_all[:, t + 1 :] = 0.0, 0.0
+                break
+            else:
+                sim.step(u, live)  # the parked systems stay at the origin
             x = sim.state()
             if not np.abs(x).max() <= bound_min:  # slow path only when something is off
                 ok = np.abs(x).max(axis=1) <= bound  # False for NaN as well as a blow-up
+                sim.park(np.flatnonzero(alive & ~ok))
                 alive &= ok
                 all_alive = bool(alive.all())
+                live = np.flatnonzero(alive)
                 x[~alive] = 0.0
 
         cost = acc_x.sum(axis=1) + acc_u.sum(axis=1)
@@ -152,6 +166,7 @@ def evaluate(
     return RolloutResult(
         costs=np.where(stabilised, cost, np.inf),
         stabilised=stabilised,
+        truncated=np.where(diverged, np.inf, cost),
         diverged=diverged,
         samples=b * T,
         X=X_all,

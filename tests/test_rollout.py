@@ -27,7 +27,7 @@ def test_batch_equals_python_loop_exactly(k_lin, threads, rng):
     x0 = X0 * (1 + 0.1 * rng.standard_normal((7, 4)))
     res = evaluate(plant, K, x0, 300, Q, R, threads=threads, trajectories=True)
     X, U, cost = python_loop_rollout(plant, K, x0, 300, Q, R)
-    kept = ~res.diverged  # a diverged system is coasted by the engine, not by the loop
+    kept = ~res.diverged  # a diverged system is parked by the engine, not by the loop
     assert kept.sum() >= 6 and res.stabilised.sum() >= 5
     np.testing.assert_array_equal(res.X[kept], X[kept])
     np.testing.assert_array_equal(res.U[kept], U[kept])

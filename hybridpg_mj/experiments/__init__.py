@@ -3,4 +3,6 @@
 
 def cli_commands() -> list:
     """``register(subparsers)`` functions of the experiment subcommands."""
-    return []
+    from hybridpg_mj.experiments import commands
+
+    return [commands.register_pendulum, commands.register_landscape]

@@ -72,7 +72,9 @@ class CartPoleAnalytic(NumpyPlant):
         self.params = params
         self.dt = float(dt)
 
-    def transition(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    def transition(
+        self, X: np.ndarray, U: np.ndarray, rows: np.ndarray | None = None
+    ) -> np.ndarray:
         acc = cartpole_acceleration(self.params, X, U[:, 0])
         dX = np.concatenate([X[:, 2:], acc], axis=1)
         return X + self.dt * dX
@@ -104,7 +106,9 @@ class SyntheticPlant(NumpyPlant):
         self.name = name
         self.dt = dt
 
-    def transition(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    def transition(
+        self, X: np.ndarray, U: np.ndarray, rows: np.ndarray | None = None
+    ) -> np.ndarray:
         out = X @ self.A.T + U @ self.B.T
         if self.f is not None:
             out = out + self.f(X)

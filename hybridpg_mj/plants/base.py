@@ -27,8 +27,16 @@ class Simulator(abc.ABC):
         """Return a copy of the state, ``(b, n)``."""
 
     @abc.abstractmethod
-    def step(self, U: np.ndarray) -> None:
-        """Advance every system one time step under inputs ``U: (b, p)``."""
+    def step(self, U: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Advance the systems ``rows`` (default: all) one time step under ``U: (b, p)``.
+
+        Rows not stepped keep their state; ``U`` always has all ``b`` rows.
+        """
+
+    @abc.abstractmethod
+    def park(self, rows: np.ndarray) -> None:
+        """Put systems ``rows`` at the equilibrium (the rollout engine parks diverged ones,
+        so that they cannot blow up the simulator while the others go on)."""
 
     @abc.abstractmethod
     def faulted(self) -> np.ndarray:
@@ -84,9 +92,15 @@ class NumpySimulator(Simulator):
     def state(self) -> np.ndarray:
         return self._X.copy()
 
-    def step(self, U: np.ndarray) -> None:
+    def step(self, U: np.ndarray, rows: np.ndarray | None = None) -> None:
         with np.errstate(over="ignore", invalid="ignore"):
-            self._X = self._plant.transition(self._X, U)
+            if rows is None:
+                self._X = self._plant.transition(self._X, U)
+            else:
+                self._X[rows] = self._plant.transition(self._X[rows], U[rows], rows)
+
+    def park(self, rows: np.ndarray) -> None:
+        self._X[rows] = 0.0
 
     def faulted(self) -> np.ndarray:
         return np.zeros(self.batch, dtype=bool)
@@ -96,8 +110,13 @@ class NumpyPlant(Plant):
     """A plant defined by a vectorised ``transition(X, U)`` in numpy."""
 
     @abc.abstractmethod
-    def transition(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """``X: (b, n), U: (b, p) -> (b, n)``."""
+    def transition(
+        self, X: np.ndarray, U: np.ndarray, rows: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``X: (k, n), U: (k, p) -> (k, n)`` for the simulator rows ``rows`` (default: all).
+
+        ``rows`` matters only to plants whose rows are different systems.
+        """
 
     def simulator(self, batch: int, threads: int | None = None) -> Simulator:
         return NumpySimulator(self, batch)

@@ -70,15 +70,20 @@ class MujocoSimulator(Simulator):
     def state(self) -> np.ndarray:
         return np.take(self._sim.state, self._cols, axis=1)
 
-    def step(self, U: np.ndarray) -> None:
+    def step(self, U: np.ndarray, rows: np.ndarray | None = None) -> None:
         if self._all_ctrl:
             self._ctrl[...] = U
         else:
             self._ctrl[:, self._plant.ctrl_ids] = U
         try:
-            self._sim.step()
+            self._sim.step(rows)
         except mujoco.batch.SimulationError as err:  # those simulations kept their state
             self._errors[err.ids] = True
+
+    def park(self, rows: np.ndarray) -> None:
+        p = self._plant
+        self._qpos[np.ix_(rows, p.qpos_ids)] = 0.0
+        self._qvel[np.ix_(rows, p.qvel_ids)] = 0.0
 
     def faulted(self) -> np.ndarray:
         return self._errors | (self._warning_count() > self._warnings0)

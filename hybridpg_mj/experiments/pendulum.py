@@ -1,0 +1,298 @@
+"""The cart-pole experiment of the paper's Section 4.2 (Figure 4): hybrid vs model-free.
+
+Both methods run Algorithm 1 with the same search settings on the same plant:
+
+* hybrid: ``K_0 = K_lin``, the LQR gain of the plant's finite-difference linearisation;
+* model-free: ``K_0`` drawn from the paper's box and redrawn until it stabilises the
+  nonlinear plant from ``x0``.  With ``u = -K x`` and ``x = [y, φ, ẏ, φ̇]`` the only
+  reading of the paper's box consistent with the sign pattern of ``K_lin`` is: the gains
+  on ``y`` and ``ẏ`` from ``[−15, 0]``, those on ``φ`` and ``φ̇`` from ``[0, 15]``.
+
+``run_pendulum`` is pure (it reports progress through a callback); ``write_pendulum``
+writes the results directory.  ``K*`` is :func:`reference_optimum` on the exact cost.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hybridpg_mj.control import linearize, lqr
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.results import quantile
+from hybridpg_mj.plants import Plant, make_plant
+from hybridpg_mj.rollout import Criterion
+from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
+from hybridpg_mj.search.reference import Optimum, reference_optimum
+
+METHODS = ("hybrid", "model_free")
+PAPER_BOX = ((-15.0, 0.0), (0.0, 15.0), (-15.0, 0.0), (0.0, 15.0))
+
+
+def paper_search() -> SearchConfig:
+    """The paper's settings: one-point estimator, η = 0.01, r = 0.001, T = 2000, J = 3, M = 500."""
+    return SearchConfig(estimator="one_point", step="fixed", eta=0.01, r=0.001, J=3, T=2000,
+                        M=500, eval_T=2000)
+
+
+def default_search() -> SearchConfig:
+    """Our measured choice (README, "Choosing the default preset")."""
+    return SearchConfig(estimator="two_point", step="momentum", eta=1e-3, beta=0.9, r=0.01,
+                        J=4, orthogonal=True, T=600, M=150, max_step=0.05, eval_T=2000)
+
+
+PRESETS: dict[str, Callable[[], SearchConfig]] = {"paper": paper_search, "default": default_search}
+
+
+@dataclass(frozen=True)
+class PendulumConfig:
+    """Every setting of one pendulum experiment (saved whole in ``config.json``)."""
+
+    plant: str = "cartpole"
+    """Registered plant: "cartpole" (MuJoCo) or "cartpole-analytic" (the paper's ODE)."""
+    preset: str = "default"
+    """Name of the search preset the settings came from."""
+    search: SearchConfig = field(default_factory=default_search)
+    """Search hyperparameters, the same for both methods."""
+    runs: int = 50
+    """Runs per method."""
+    seed: int = 0
+    """Root of every generator (``numpy.random.SeedSequence``)."""
+    x0: tuple[float, ...] = (0.8, 0.8, 0.2, 0.2)
+    """The Dirac initial distribution's state [y, φ, ẏ, φ̇] (m, rad, m/s, rad/s)."""
+    q: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    """Diagonal of Q."""
+    r: tuple[float, ...] = (1.0,)
+    """Diagonal of R."""
+    box: tuple[tuple[float, float], ...] = PAPER_BOX
+    """Model-free initial gains: uniform per state coordinate [y, φ, ẏ, φ̇]."""
+    init_batch: int = 4096
+    """Candidate model-free gains drawn per batch."""
+    max_init_draws: int = 4_000_000
+    """Give up when this many candidates gave too few stabilising gains."""
+    threads: int | None = None
+    """Rollout threads (None: all cores)."""
+    criterion: Criterion = Criterion()
+    """When a rollout counts as stabilised."""
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` naming the first bad setting."""
+        if self.runs < 1:
+            raise InputError(f"runs must be >= 1, got {self.runs}")
+        if self.seed < 0:
+            raise InputError(f"seed must be >= 0, got {self.seed}")
+        try:
+            self.search.validate()
+        except ValueError as err:
+            raise InputError(str(err)) from None
+        for lo, hi in self.box:
+            if not lo <= hi:
+                raise InputError(f"box interval [{lo}, {hi}] is empty")
+
+
+@dataclass(frozen=True)
+class PendulumResult:
+    """Everything the experiment measured; runs are ordered hybrid first, then model-free."""
+
+    config: PendulumConfig
+    plant: dict
+    A: np.ndarray
+    B: np.ndarray
+    k_lin: np.ndarray
+    c_lin: float
+    optimum: Optimum
+    init_accepted: int
+    init_draws: int
+    methods: list[str]
+    search: SearchResult
+    wall_time: dict
+
+
+def run_generator(seed: int, index: int) -> np.random.Generator:
+    """The generator of run ``index`` (hybrid runs first): ``SeedSequence(seed, (1, index))``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1, index)))
+
+
+def sample_box_gains(
+    problem: Problem, box, count: int, rng: np.random.Generator, T: int, batch: int,
+    max_draws: int
+) -> tuple[np.ndarray, int, int]:
+    """``count`` gains ``(count, 1, n)`` from ``box`` that stabilise from the problem's x0.
+
+    Candidates are drawn ``batch`` at a time; returns the first ``count`` accepted, the
+    number drawn and the number accepted (acceptance rate = accepted / drawn).
+    """
+    lo, hi = np.array(box, dtype=float).T
+    found: list[np.ndarray] = []
+    draws = accepted = 0
+    while accepted < count:
+        if draws >= max_draws:
+            raise InputError(f"only {accepted} of {count} box gains stabilised in {draws} draws")
+        K = rng.uniform(lo, hi, (batch, len(lo)))[:, None, :]
+        draws += batch
+        ok = np.isfinite(problem.exact_cost(np.zeros(batch, dtype=int), K, T))
+        found.append(K[ok])
+        accepted += int(ok.sum())
+    return np.concatenate(found)[:count], draws, accepted
+
+
+def run_pendulum(
+    config: PendulumConfig, progress: Callable[[Iteration], None] | None = None
+) -> PendulumResult:
+    """Run both methods (``2 · runs`` runs advanced together) and measure everything."""
+    config.validate()
+    t_start = time.perf_counter()
+    plant: Plant = make_plant(config.plant)
+    if plant.n != len(config.x0) or plant.n != len(config.q) or plant.p != len(config.r):
+        raise InputError(f"plant {config.plant} has n={plant.n}, p={plant.p}")
+    Q, R = np.diag(config.q), np.diag(config.r)
+    s = config.search
+    A, B = linearize(plant)
+    k_lin = lqr(A, B, Q, R).K
+    runs = config.runs
+    problem = Problem.shared(plant, Q, R, np.array(config.x0), 2 * runs,
+                             threads=config.threads, criterion=config.criterion)
+
+    def exact(K: np.ndarray) -> np.ndarray:
+        return problem.exact_cost(np.zeros(len(K), dtype=int), K, s.eval_T)
+
+    c_lin = float(exact(k_lin[None])[0])
+    if not np.isfinite(c_lin):
+        raise InputError(f"K_lin does not stabilise {config.plant} from x0 = {list(config.x0)}")
+    optimum = reference_optimum(exact, k_lin)
+    t_ref = time.perf_counter()
+
+    init_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(0,)))
+    K_mf, draws, accepted = sample_box_gains(problem, config.box, runs, init_rng, s.eval_T,
+                                             config.init_batch, config.max_init_draws)
+    t_init = time.perf_counter()
+
+    K0 = np.concatenate([np.repeat(k_lin[None], runs, axis=0), K_mf])
+    rngs = [run_generator(config.seed, i) for i in range(2 * runs)]
+    result = policy_search(problem, K0, s, rngs, progress)
+    t_end = time.perf_counter()
+    return PendulumResult(
+        config=config, plant=plant.describe(), A=A, B=B, k_lin=k_lin, c_lin=c_lin,
+        optimum=optimum, init_accepted=accepted, init_draws=draws,
+        methods=[METHODS[0]] * runs + [METHODS[1]] * runs, search=result,
+        wall_time={"reference_s": t_ref - t_start, "init_s": t_init - t_ref,
+                   "search_s": t_end - t_init, "total_s": t_end - t_start},
+    )
+
+
+# ----------------------------------------------------------------------------- metrics
+
+
+def improvement(c_lin: float, cost: np.ndarray) -> np.ndarray:
+    """``(C(K_lin) − C) / C(K_lin)``; ``−inf`` where the cost is infinite."""
+    cost = np.asarray(cost, dtype=float)
+    return np.where(np.isfinite(cost), (c_lin - cost) / c_lin, -np.inf)
+
+
+def samples_to_fraction(res: PendulumResult, fraction: float = 0.98) -> np.ndarray:
+    """``(runs,)`` samples until ``C(K_m)`` first reaches ``fraction`` of ``C_lin − C*``.
+
+    ``inf`` for a run that never does."""
+    gap = res.c_lin - res.optimum.cost
+    reached = (res.c_lin - res.search.cost) >= fraction * gap
+    out = np.full(len(reached), np.inf)
+    for i in np.flatnonzero(reached.any(axis=1)):
+        out[i] = res.search.samples[i, np.argmax(reached[i])]
+    return out
+
+
+def run_records(res: PendulumResult) -> list[dict]:
+    """One JSON-ready record per run (``runs.jsonl``)."""
+    sr, cfg = res.search, res.config
+    imp = improvement(res.c_lin, sr.cost[:, -1])
+    s98 = samples_to_fraction(res)
+    records = []
+    for i, method in enumerate(res.methods):
+        K_final = sr.K[i, -1]
+        rho = float(np.abs(np.linalg.eigvals(res.A - res.B @ K_final)).max())
+        records.append({
+            "method": method,
+            "run": i,
+            "seed": cfg.seed,
+            "spawn_key": [1, i],
+            "K_initial": sr.K[i, 0],
+            "K_final": K_final,
+            "final_cost": sr.cost[i, -1],
+            "improvement": imp[i],
+            "stabilised": bool(sr.stabilised[i]),
+            "failed_at": int(sr.failed_at[i]),
+            "failure": sr.failure[i],
+            "samples": int(sr.samples[i, -1]),
+            "eval_samples": int(sr.eval_samples[i]),
+            "samples_to_98pct": s98[i],
+            "spectral_radius_lin": rho,
+            "cost_curve": sr.cost[i],
+            "grad_norm_curve": sr.grad_norm[i],
+        })
+    return records
+
+
+def summary(res: PendulumResult) -> dict:
+    """The ``summary.json`` object (keys are a contract; see the README)."""
+    sr, cfg = res.search, res.config
+    imp = improvement(res.c_lin, sr.cost[:, -1])
+    s98 = samples_to_fraction(res)
+    methods = {}
+    labels = np.array(res.methods)
+    for method in METHODS:
+        sel = labels == method
+        methods[method] = {
+            "stabilised_rate": float(sr.stabilised[sel].mean()),
+            "improvement_median": quantile(imp[sel], 0.5),
+            "improvement_p10": quantile(imp[sel], 0.1),
+            "improvement_p90": quantile(imp[sel], 0.9),
+            "samples_median": quantile(sr.samples[sel, -1], 0.5),
+            "samples_to_98pct_median": quantile(s98[sel], 0.5),
+            "runs": int(sel.sum()),
+        }
+    return {
+        "plant": cfg.plant,
+        "preset": cfg.preset,
+        "runs": cfg.runs,
+        "seed": cfg.seed,
+        "c_lin": res.c_lin,
+        "c_star": res.optimum.cost,
+        "k_lin": res.k_lin,
+        "k_star": res.optimum.K,
+        "available_improvement": (res.c_lin - res.optimum.cost) / res.c_lin,
+        "model_free_init_acceptance": res.init_accepted / res.init_draws,
+        "methods": methods,
+    }
+
+
+def config_record(res: PendulumResult) -> dict:
+    """``config.json``: every setting, the plant, the versions."""
+    import mujoco
+    import scipy
+
+    import hybridpg_mj
+
+    return {
+        "experiment": "pendulum",
+        **dataclasses.asdict(res.config),
+        "plant_description": res.plant,
+        "A": res.A,
+        "B": res.B,
+        "k_star_optimizer": {"iterations": res.optimum.iterations,
+                             "grad_norm": res.optimum.grad_norm,
+                             "message": res.optimum.message},
+        "versions": {"hybridpg_mj": hybridpg_mj.__version__, "mujoco": mujoco.__version__,
+                     "numpy": np.__version__, "scipy": scipy.__version__},
+    }
+
+
+def timing_record(res: PendulumResult) -> dict:
+    """``timing.json``: wall-clock times and env-steps/s of the search (machine dependent)."""
+    sr = res.search
+    steps = int(sr.samples[:, -1].sum() + sr.eval_samples.sum())
+    return {**res.wall_time, "search_env_steps": steps,
+            "search_env_steps_per_s": steps / res.wall_time["search_s"]}

@@ -1,0 +1,81 @@
+"""Result files shared by the experiments: a results directory written all or nothing.
+
+``ResultsDir`` writes into a hidden temporary directory beside the target and moves it
+into place only when every file is written, so an error or an interrupt never leaves a
+half-written results directory.  A non-empty target is refused unless ``force``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.jsonio import dumps, write_json
+
+
+def check_out_dir(out: Path, force: bool) -> None:
+    """Refuse a non-empty ``out`` unless ``force``; refuse a file in its place."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise InputError(f"--out {out} is not empty; pass --force to overwrite it")
+
+
+class ResultsDir:
+    """Context manager: ``with ResultsDir(out, force) as d: d.json("summary.json", obj)``."""
+
+    def __init__(self, out: Path, force: bool = False):
+        self.out = Path(out)
+        check_out_dir(self.out, force)
+        self.path: Path | None = None
+
+    def __enter__(self) -> ResultsDir:
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        assert self.path is not None
+        if exc_type is not None:
+            shutil.rmtree(self.path, ignore_errors=True)
+            return
+        if self.out.exists():
+            trash = self.out.with_name(f".{self.out.name}.old")
+            shutil.rmtree(trash, ignore_errors=True)
+            self.out.rename(trash)
+            self.path.rename(self.out)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            self.path.rename(self.out)
+
+    def file(self, name: str) -> Path:
+        """Path of ``name`` inside the (temporary) directory being written."""
+        assert self.path is not None
+        return self.path / name
+
+    def json(self, name: str, obj: Any) -> None:
+        write_json(self.file(name), obj)
+
+    def jsonl(self, name: str, rows: list[Any]) -> None:
+        with self.file(name).open("w") as fh:
+            for row in rows:
+                fh.write(dumps(row) + "\n")
+
+
+def quantile(values: np.ndarray, q: float) -> float:
+    """Quantile without interpolation (a value of some run; ``±inf`` values allowed)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return float("nan")
+    return float(np.quantile(values, q, method="inverted_cdf"))
+
+
+def load_jsonl(path: Path) -> list[dict]:
+    """Read a ``.jsonl`` file back (for tests and the recording)."""
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line]

@@ -1,0 +1,21 @@
+"""Zeroth-order policy search over linear gains (the paper's Algorithms 1 and 2)."""
+
+from hybridpg_mj.search.policy_search import (
+    ESTIMATORS,
+    STEP_RULES,
+    Iteration,
+    SearchConfig,
+    SearchResult,
+    policy_search,
+)
+from hybridpg_mj.search.problem import Problem
+
+__all__ = [
+    "ESTIMATORS",
+    "STEP_RULES",
+    "Iteration",
+    "Problem",
+    "SearchConfig",
+    "SearchResult",
+    "policy_search",
+]

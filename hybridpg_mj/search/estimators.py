@@ -1,0 +1,63 @@
+"""Zeroth-order gradient estimators over gains ``K: (p, n)``, ``d = p n``.
+
+All take the sampled directions ``U: (J, p, n)`` (Frobenius norm ``r`` each) and the
+sampled costs, and return ``ĝ: (p, n)``.  Non-finite costs give a non-finite estimate.
+
+* one-point (the paper's Algorithm 2): ``ĝ = (1/J) Σ_j (d / r²) Ĉ_j U_j``;
+* two-point (antithetic): ``ĝ = (1/J) Σ_j (d / (2 r²)) (Ĉ_j⁺ − Ĉ_j⁻) U_j``;
+* ARS (Mania et al. 2018, V1-t): the ``top`` directions with the smallest
+  ``min(Ĉ⁺, Ĉ⁻)``, ``ĝ = 1 / (top σ) Σ (Ĉ⁺ − Ĉ⁻) U_j / r``, σ the std of those ``2 top``
+  costs (σ = 0 is replaced by 1, so a flat patch gives a zero step, not a NaN).
+
+The one- and two-point estimators are unbiased for the gradient of the smoothed cost
+``C_r(K) = E_{V ~ Ball(r)} C(K + V)`` (Flaxman et al. 2005; the paper's Lemma 6).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def sphere_directions(
+    rng: np.random.Generator, J: int, shape: tuple[int, int], r: float, orthogonal: bool
+) -> np.ndarray:
+    """``J`` directions ``(J, p, n)`` uniform on the Frobenius sphere of radius ``r``.
+
+    With ``orthogonal`` (needs ``J ≤ d``), they are a uniformly random orthonormal frame
+    (QR of a Gaussian, signs fixed), scaled to ``r``: each is still uniform on the sphere.
+    """
+    d = shape[0] * shape[1]
+    G = rng.standard_normal((J, d))
+    if orthogonal:
+        if J > d:
+            raise ValueError(f"orthogonal directions need J <= d = {d}, got {J}")
+        Qm, Rm = np.linalg.qr(G.T)
+        G = (Qm * np.sign(np.diag(Rm))).T
+    U = G / np.linalg.norm(G, axis=1, keepdims=True)
+    return r * U.reshape(J, *shape)
+
+
+def one_point(U: np.ndarray, costs: np.ndarray, r: float) -> np.ndarray:
+    """Algorithm 2: ``U: (J, p, n)``, ``costs: (J,)`` of ``K + U_j``."""
+    d = U[0].size
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (d / r**2) * np.tensordot(costs, U, axes=1) / len(U)
+
+
+def two_point(U: np.ndarray, plus: np.ndarray, minus: np.ndarray, r: float) -> np.ndarray:
+    """Antithetic: ``plus``, ``minus``: ``(J,)`` costs of ``K ± U_j``."""
+    d = U[0].size
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (d / (2 * r**2)) * np.tensordot(plus - minus, U, axes=1) / len(U)
+
+
+def ars(U: np.ndarray, plus: np.ndarray, minus: np.ndarray, r: float, top: int) -> np.ndarray:
+    """ARS-style: the ``top`` best directions, step scaled by the std of their costs."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        order = np.argsort(np.minimum(plus, minus), kind="stable")[:top]
+        sigma = np.std(np.concatenate([plus[order], minus[order]]))
+        if not np.isfinite(sigma):
+            return np.full(U.shape[1:], np.nan)
+        if sigma == 0.0:
+            sigma = 1.0
+        return np.tensordot(plus[order] - minus[order], U[order], axes=1) / (top * sigma * r)

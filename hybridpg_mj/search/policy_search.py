@@ -1,0 +1,243 @@
+"""Algorithm 1 of the paper, vectorised over runs: ``K_{m+1} = K_m − step(ĝ(K_m))``.
+
+``policy_search`` is a pure function: it takes the problem, the initial gains of every
+run, a frozen config, one ``numpy.random.Generator`` per run and an optional callback,
+and returns a :class:`SearchResult`.  It never prints, plots or writes files.
+
+All runs advance together: at every iteration the rollouts of every active run's
+perturbed gains form one batch for the engine.  Run ``i`` draws all its randomness from
+``rngs[i]`` alone, so its result does not depend on which other runs share the batch.
+
+Sample accounting: a sample is one state transition received from the plant.  Every
+rollout the search makes counts (``T`` samples each).  The cost curve ``C(K_m)`` is
+measured by separate evaluation rollouts at ``eval_T``, which are not counted.
+
+The sampled cost ``Ĉ_j`` is Algorithm 2's plain sum over ``t = 0..T`` (finite for any
+rollout that stayed bounded).  A run *fails* at the first iteration whose gain ``K_m``
+is not stabilising at ``eval_T``, or whose gradient estimate is not finite (a perturbed
+rollout diverged); it then stops.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybridpg_mj.search import estimators
+from hybridpg_mj.search.problem import Problem
+
+ESTIMATORS = ("one_point", "two_point", "ars")
+STEP_RULES = ("fixed", "normalized", "momentum", "adam")
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Hyperparameters of the policy search (Algorithms 1 and 2 and their variants)."""
+
+    estimator: str = "two_point"
+    """Gradient estimator: "one_point" (Algorithm 2), "two_point" or "ars"."""
+    step: str = "fixed"
+    """Step rule: "fixed" (K -= eta g), "normalized" (K -= eta g / |g|_F), "momentum"
+    (heavy ball: v = beta v + g, K -= eta v) or "adam"."""
+    eta: float = 0.01
+    """Step size (fixed), step length (normalized) or learning rate (adam)."""
+    r: float = 0.001
+    """Smoothing radius: Frobenius norm of each direction U_j."""
+    J: int = 3
+    """Directions per iteration (one rollout each for one_point, two for the others)."""
+    T: int = 2000
+    """Rollout horizon: Σ_{t=0}^{T}, T transitions per rollout."""
+    M: int = 500
+    """Iterations."""
+    orthogonal: bool = False
+    """Draw the J directions as a random orthonormal frame (J <= d)."""
+    top: int = 0
+    """ARS: directions kept (0 means all J)."""
+    max_step: float = float("inf")
+    """Clip the Frobenius norm of each update to this (inf: no clipping)."""
+    beta: float = 0.9
+    """Momentum: decay of the heavy-ball velocity."""
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    """Adam's moment decay rates."""
+    eval_T: int = 2000
+    """Horizon of the (uncounted) evaluation rollouts of C(K_m)."""
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad field."""
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+        if self.step not in STEP_RULES:
+            raise ValueError(f"step must be one of {STEP_RULES}, got {self.step!r}")
+        for name in ("eta", "r", "max_step"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("J", "T", "M", "eval_T"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.top < 0 or self.top > self.J:
+            raise ValueError(f"top must be in [0, J], got {self.top}")
+
+    @property
+    def rollouts_per_iteration(self) -> int:
+        return self.J if self.estimator == "one_point" else 2 * self.J
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """What the callback sees after iteration ``m`` (arrays over all runs)."""
+
+    m: int
+    K: np.ndarray
+    """``(runs, p, n)`` gains K_m (the last gain for failed runs)."""
+    cost: np.ndarray
+    """``(runs,)`` C(K_m) at eval_T (inf once failed)."""
+    grad_norm: np.ndarray
+    """``(runs,)`` Frobenius norm of the estimate that produced K_m (nan at m = 0)."""
+    samples: np.ndarray
+    """``(runs,)`` samples used so far."""
+    active: np.ndarray
+    """``(runs,)`` runs that have not failed."""
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """Per-run histories; ``M`` iterations give ``M + 1`` entries (K_0 … K_M)."""
+
+    K: np.ndarray
+    """``(runs, M + 1, p, n)`` gain iterates (held at the last gain after a failure)."""
+    cost: np.ndarray
+    """``(runs, M + 1)`` C(K_m) by evaluation rollouts at eval_T (inf after a failure)."""
+    grad_norm: np.ndarray
+    """``(runs, M + 1)`` |ĝ|_F of the step into K_m (nan at m = 0 and after a failure)."""
+    samples: np.ndarray
+    """``(runs, M + 1)`` cumulative samples used by the search when K_m was reached."""
+    eval_samples: np.ndarray
+    """``(runs,)`` transitions spent on the (uncounted) evaluation rollouts."""
+    failed_at: np.ndarray
+    """``(runs,)`` first iteration at which the run failed, or -1."""
+    failure: list[str]
+    """``(runs,)`` reason of the failure, or ''."""
+
+    @property
+    def K_final(self) -> np.ndarray:
+        return self.K[:, -1]
+
+    @property
+    def stabilised(self) -> np.ndarray:
+        return self.failed_at < 0
+
+
+def policy_search(
+    problem: Problem,
+    K0: np.ndarray,
+    config: SearchConfig,
+    rngs: Sequence[np.random.Generator],
+    callback: Callable[[Iteration], None] | None = None,
+) -> SearchResult:
+    """Run Algorithm 1 from ``K0: (runs, p, n)``, one generator per run."""
+    config.validate()
+    K0 = np.asarray(K0, dtype=float)
+    runs, p, n = K0.shape
+    if runs != problem.runs or len(rngs) != runs:
+        raise ValueError(f"K0 has {runs} runs, the problem {problem.runs}, rngs {len(rngs)}")
+    c = config
+    M, J, r = c.M, c.J, c.r
+    top = c.top or J
+    ids = np.arange(runs)
+
+    K_hist = np.empty((runs, M + 1, p, n))
+    cost = np.full((runs, M + 1), np.inf)
+    gnorm = np.full((runs, M + 1), np.nan)
+    samples = np.zeros((runs, M + 1), dtype=np.int64)
+    eval_samples = np.full(runs, c.eval_T * len(problem.x0s[0]), dtype=np.int64)
+    failed_at = np.full(runs, -1)
+    failure = [""] * runs
+    m1 = np.zeros((runs, p, n))  # momentum / Adam moments
+    m2 = np.zeros((runs, p, n))
+
+    K = K0.copy()
+    K_hist[:, 0] = K
+    cost[:, 0] = problem.exact_cost(ids, K, c.eval_T)
+    for i in np.flatnonzero(~np.isfinite(cost[:, 0])):
+        failed_at[i], failure[i] = 0, "K_0 is not stabilising"
+    active = failed_at < 0
+    _report(callback, 0, K, cost[:, 0], gnorm[:, 0], samples[:, 0], active)
+
+    for m in range(1, M + 1):
+        act = np.flatnonzero(active)
+        # 1. directions and initial states, from each run's own generator
+        U = np.stack([estimators.sphere_directions(rngs[i], J, (p, n), r, c.orthogonal)
+                      for i in act]) if len(act) else np.zeros((0, J, p, n))
+        if c.estimator == "one_point":
+            cand = K[act, None] + U  # (a, J, p, n)
+            x0 = np.stack([problem.sample_x0(i, rngs[i], J) for i in act]) if len(act) else None
+        else:
+            cand = np.concatenate([K[act, None] + U, K[act, None] - U], axis=1)  # (a, 2J, p, n)
+            x0 = (np.stack([np.tile(problem.sample_x0(i, rngs[i], J), (2, 1)) for i in act])
+                  if len(act) else None)
+        per = cand.shape[1]
+        # 2. all rollouts of all active runs in one batch
+        if len(act):
+            sampled = problem.rollouts(np.repeat(act, per), cand.reshape(-1, p, n),
+                                       x0.reshape(-1, x0.shape[-1]), c.T)
+            C_hat = sampled.truncated.reshape(len(act), per)
+        # 3. estimate, step
+        for a, i in enumerate(act):
+            if c.estimator == "one_point":
+                g = estimators.one_point(U[a], C_hat[a], r)
+            elif c.estimator == "two_point":
+                g = estimators.two_point(U[a], C_hat[a, :J], C_hat[a, J:], r)
+            else:
+                g = estimators.ars(U[a], C_hat[a, :J], C_hat[a, J:], r, top)
+            samples[i, m] = samples[i, m - 1] + per * c.T
+            gn = float(np.linalg.norm(g))
+            gnorm[i, m] = gn
+            if not np.isfinite(gn):
+                failed_at[i], failure[i] = m, "a perturbed rollout diverged"
+                continue
+            if c.step == "fixed":
+                delta = c.eta * g
+            elif c.step == "normalized":
+                delta = c.eta * g / gn if gn > 0 else 0.0 * g
+            elif c.step == "momentum":
+                m1[i] = c.beta * m1[i] + g
+                delta = c.eta * m1[i]
+            else:
+                b1, b2 = c.adam_betas
+                m1[i] = b1 * m1[i] + (1 - b1) * g
+                m2[i] = b2 * m2[i] + (1 - b2) * g * g
+                mhat, vhat = m1[i] / (1 - b1**m), m2[i] / (1 - b2**m)
+                delta = c.eta * mhat / (np.sqrt(vhat) + 1e-12)
+            dn = np.linalg.norm(delta)
+            if dn > c.max_step:
+                delta = delta * (c.max_step / dn)
+            with np.errstate(invalid="ignore", over="ignore"):
+                K[i] = K[i] - delta
+        for i in np.flatnonzero(~active):
+            samples[i, m] = samples[i, m - 1]
+        active = failed_at < 0
+        # 4. evaluation of the new gains (uncounted); leaving the stabilising set is failure
+        act = np.flatnonzero(active)
+        if len(act):
+            finite = np.all(np.isfinite(K[act]), axis=(1, 2))
+            cost_now = np.full(len(act), np.inf)
+            if finite.any():
+                cost_now[finite] = problem.exact_cost(act[finite], K[act[finite]], c.eval_T)
+                eval_samples[act[finite]] += c.eval_T * len(problem.x0s[0])
+            cost[act, m] = cost_now
+            for i in act[~np.isfinite(cost_now)]:
+                failed_at[i], failure[i] = m, f"K_{m} is not stabilising"
+        K_hist[:, m] = K
+        active = failed_at < 0
+        _report(callback, m, K, cost[:, m], gnorm[:, m], samples[:, m], active)
+
+    return SearchResult(K=K_hist, cost=cost, grad_norm=gnorm, samples=samples,
+                        eval_samples=eval_samples, failed_at=failed_at, failure=failure)
+
+
+def _report(callback, m, K, cost, gnorm, samples, active) -> None:
+    if callback is not None:
+        callback(Iteration(m=m, K=K.copy(), cost=cost.copy(), grad_norm=gnorm.copy(),
+                           samples=samples.copy(), active=active.copy()))

@@ -1,0 +1,73 @@
+"""A batch of control problems for the policy search: plant, weights, initial states.
+
+Each *run* of an experiment solves one *system*: a plant with cost weights ``Q, R`` and
+an initial distribution uniform over a finite support of states (a Dirac in the
+pendulum experiment, two states in the synthetic one).  All runs of an experiment are
+advanced together, so the rollout engine sees one batch of ``runs × directions`` gains.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybridpg_mj.plants import Plant
+from hybridpg_mj.rollout import Criterion, RolloutResult, evaluate
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Runs over systems that share ``n``, ``p``, ``Q`` and ``R``.
+
+    Attributes:
+      plant_for: ``system ids (b,) -> Plant`` whose row ``i`` is system ``ids[i]``
+        (for a single shared plant, a function that ignores its argument).
+      Q, R: cost weights ``(n, n)``, ``(p, p)``.
+      x0s: ``(S, m, n)`` support of each system's uniform initial distribution.
+      systems: ``(runs,)`` the system each run solves.
+      threads: threads for the rollout engine (``None``: all cores).
+      criterion: when a rollout counts as stabilised.
+    """
+
+    plant_for: Callable[[np.ndarray], Plant]
+    Q: np.ndarray
+    R: np.ndarray
+    x0s: np.ndarray
+    systems: np.ndarray
+    threads: int | None = None
+    criterion: Criterion = Criterion()
+
+    @classmethod
+    def shared(
+        cls, plant: Plant, Q: np.ndarray, R: np.ndarray, x0s: np.ndarray, runs: int, **kw
+    ) -> Problem:
+        """``runs`` runs of one plant from the support ``x0s: (m, n)`` (or ``(n,)``)."""
+        x0s = np.atleast_2d(np.asarray(x0s, dtype=float))[None]
+        return cls(lambda ids: plant, np.asarray(Q, float), np.asarray(R, float), x0s,
+                   np.zeros(runs, dtype=int), **kw)
+
+    @property
+    def runs(self) -> int:
+        return len(self.systems)
+
+    def sample_x0(self, run: int, rng: np.random.Generator, k: int) -> np.ndarray:
+        """``k`` initial states ``(k, n)`` of run ``run``, drawn uniformly from its support."""
+        support = self.x0s[self.systems[run]]
+        if len(support) == 1:
+            return np.repeat(support, k, axis=0)
+        return support[rng.integers(len(support), size=k)]
+
+    def rollouts(self, runs: np.ndarray, K: np.ndarray, x0: np.ndarray, T: int) -> RolloutResult:
+        """Rollouts of gains ``K: (b, p, n)`` of runs ``runs: (b,)`` from ``x0: (b, n)``."""
+        return evaluate(self.plant_for(self.systems[runs]), K, x0, T, self.Q, self.R,
+                        threads=self.threads, criterion=self.criterion)
+
+    def exact_cost(self, runs: np.ndarray, K: np.ndarray, T: int) -> np.ndarray:
+        """``C(K) = E_{x0~D} cost``, exactly over the support, ``(b,)``; ``inf`` if any fails."""
+        m = self.x0s.shape[1]
+        rows = np.repeat(runs, m)
+        x0 = self.x0s[self.systems[runs]].reshape(-1, self.x0s.shape[2])
+        costs = self.rollouts(rows, np.repeat(K, m, axis=0), x0, T).costs
+        return costs.reshape(-1, m).mean(axis=1)

@@ -1,0 +1,121 @@
+"""Estimators against closed forms; the search's determinism and batch independence."""
+
+import numpy as np
+import pytest
+
+from hybridpg_mj.plants import SyntheticPlant
+from hybridpg_mj.search import Problem, SearchConfig, policy_search
+from hybridpg_mj.search import estimators as est
+
+
+def test_sphere_directions_have_radius_r_and_orthogonal_frames_are_orthogonal(rng):
+    U = est.sphere_directions(rng, 5, (2, 3), 0.3, orthogonal=False)
+    np.testing.assert_allclose(np.linalg.norm(U.reshape(5, -1), axis=1), 0.3)
+    V = est.sphere_directions(rng, 6, (2, 3), 0.3, orthogonal=True).reshape(6, -1)
+    np.testing.assert_allclose(V @ V.T, 0.09 * np.eye(6), atol=1e-12)
+    with pytest.raises(ValueError):
+        est.sphere_directions(rng, 7, (2, 3), 0.3, orthogonal=True)
+
+
+def _quadratic(rng, d=6):
+    H = rng.standard_normal((d, d))
+    H = H @ H.T + d * np.eye(d)
+    b = rng.standard_normal(d)
+    return (lambda k: 0.5 * np.einsum("...i,ij,...j->...", k, H, k) + k @ b + 3.0), H, b
+
+
+def test_one_point_estimator_is_unbiased_on_a_quadratic(rng):
+    """For a quadratic, C_r's gradient is the true gradient: the mean of (d/r²) C(K+U) U
+    over many U matches it within 4 standard errors."""
+    C, H, b = _quadratic(rng)
+    d, r, N = 6, 0.5, 200_000
+    k = rng.standard_normal(d)
+    U = est.sphere_directions(rng, N, (1, d), r, orthogonal=False)[:, 0]
+    samples = (d / r**2) * C(k + U)[:, None] * U
+    mean, se = samples.mean(axis=0), samples.std(axis=0) / np.sqrt(N)
+    grad = H @ k + b
+    assert np.all(np.abs(mean - grad) < 4 * se + 1e-12)
+    np.testing.assert_allclose(est.one_point(U[:, None], C(k + U), r)[0], mean, rtol=1e-10)
+
+
+def test_two_point_estimator_is_unbiased_and_exact_with_a_full_frame(rng):
+    C, H, b = _quadratic(rng)
+    d, r, N = 6, 0.5, 100_000
+    k = rng.standard_normal(d)
+    grad = H @ k + b
+    U = est.sphere_directions(rng, N, (1, d), r, orthogonal=False)
+    g = est.two_point(U, C(k + U[:, 0]), C(k - U[:, 0]), r)[0]
+    samples = (d / (2 * r**2)) * (C(k + U[:, 0]) - C(k - U[:, 0]))[:, None] * U[:, 0]
+    se = samples.std(axis=0) / np.sqrt(N)
+    assert np.all(np.abs(g - grad) < 4 * se)
+    # on a quadratic the central difference is exact: a full orthogonal frame gives ∇C
+    F = est.sphere_directions(rng, d, (1, d), r, orthogonal=True)
+    np.testing.assert_allclose(est.two_point(F, C(k + F[:, 0]), C(k - F[:, 0]), r)[0], grad,
+                               rtol=1e-9)
+
+
+def test_ars_guards_a_flat_patch():
+    U = np.ones((3, 1, 2)) * 0.1
+    g = est.ars(U, np.ones(3), np.ones(3), 0.1, top=2)
+    np.testing.assert_array_equal(g, np.zeros((1, 2)))
+
+
+def _linear_problem(runs):
+    A = np.array([[1.1, 0.2], [0.0, 0.9]])
+    B = np.array([[1.0], [0.5]])
+    return Problem.shared(SyntheticPlant(A, B), np.eye(2), np.eye(1),
+                          np.array([[1.0, -1.0], [0.5, 1.0]]), runs)
+
+
+@pytest.mark.parametrize("estimator", ["two_point", "ars"])
+def test_search_descends_on_a_linear_plant_and_counts_samples(estimator):
+    cfg = SearchConfig(estimator=estimator, step="normalized", eta=0.02, r=0.01, J=2, T=60,
+                       M=30, eval_T=60)
+    prob = _linear_problem(3)
+    K0 = np.tile(np.array([[[0.9, 0.6]]]), (3, 1, 1))
+    res = policy_search(prob, K0, cfg, [np.random.default_rng(i) for i in range(3)])
+    assert res.stabilised.all()
+    assert np.all(res.cost[:, -1] < res.cost[:, 0])
+    per = cfg.rollouts_per_iteration * cfg.T
+    np.testing.assert_array_equal(res.samples[:, -1], cfg.M * per)
+    np.testing.assert_array_equal(res.samples[:, 1], per)
+
+
+def test_same_seed_same_result_and_runs_do_not_depend_on_batch_mates():
+    cfg = SearchConfig(estimator="two_point", step="fixed", eta=0.002, r=0.01, J=2, T=60, M=15,
+                       eval_T=60)
+    K0 = np.tile(np.array([[[0.9, 0.6]]]), (3, 1, 1))
+    K0[2] *= 1.1
+    a = policy_search(_linear_problem(3), K0, cfg, [np.random.default_rng(i) for i in range(3)])
+    b = policy_search(_linear_problem(3), K0, cfg, [np.random.default_rng(i) for i in range(3)])
+    np.testing.assert_array_equal(a.K, b.K)
+    np.testing.assert_array_equal(a.cost, b.cost)
+    alone = policy_search(_linear_problem(1), K0[2:], cfg, [np.random.default_rng(2)])
+    np.testing.assert_array_equal(alone.K[0], a.K[2])
+
+
+def test_a_run_that_leaves_the_stabilising_set_fails_and_stops():
+    cfg = SearchConfig(estimator="one_point", eta=0.01, r=0.001, J=3, T=60, M=5, eval_T=60)
+    K0 = np.tile(np.array([[[0.9, 0.6]]]), (2, 1, 1))
+    res = policy_search(_linear_problem(2), K0, cfg, [np.random.default_rng(i) for i in range(2)])
+    # the paper's one-point step, (d/r²)·C·U·η ~ 1e2·C, throws K far out at once
+    assert np.all(res.failed_at == 1) and not res.stabilised.any()
+    assert np.all(np.isinf(res.cost[:, 1:]))
+    np.testing.assert_array_equal(res.samples[:, 1:], 3 * 60)
+
+
+def test_callback_sees_every_iteration():
+    seen = []
+    cfg = SearchConfig(estimator="two_point", step="fixed", eta=0.002, r=0.01, J=1, T=60, M=4,
+                       eval_T=60)
+    K0 = np.array([[[0.9, 0.6]]])
+    policy_search(_linear_problem(1), K0, cfg, [np.random.default_rng(0)], seen.append)
+    assert [it.m for it in seen] == [0, 1, 2, 3, 4]
+    assert seen[0].active[0] and seen[-1].samples[0] == 4 * 2 * 60
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="estimator"):
+        SearchConfig(estimator="nope").validate()
+    with pytest.raises(ValueError, match="eta"):
+        SearchConfig(eta=0).validate()
