@@ -1,31 +1,32 @@
-"""Figures 1, 2 and 5: the cost landscapes of the paper's Examples 1 and 2.
+"""Figures 1, 2 and 5: the cost landscapes of the paper's Examples 1 and 2, headless.
 
-    python runners/fig1_fig2_landscapes.py --out results/landscapes [--quick]
+    python runners/fig1_fig2_landscapes.py [--out results/landscapes] [--quick] [--rerun]
 
-Writes ``OUT/example1/`` and ``OUT/example2/`` (``summary.json``, ``details.json``, PNGs)
-and prints each summary.
+Thin over ``hybridpg landscape``: writes ``OUT/example1/`` and ``OUT/example2/``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import time
 from pathlib import Path
 
-from hybridpg_mj.experiments.landscape import write_landscape
+from hybridpg_mj.cli import main as hybridpg
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--out", type=Path, default=Path("results/landscapes"))
     parser.add_argument("--quick", action="store_true", help="coarse grids, short horizons")
+    parser.add_argument("--force", action="store_true")
+    parser.add_argument("--rerun", action="store_true")
     args = parser.parse_args(argv)
+    flags = [f for f, on in (("--quick", args.quick), ("--force", args.force),
+                             ("--rerun", args.rerun)) if on]
     for example in (1, 2):
-        start = time.perf_counter()
-        summary = write_landscape(example, args.out / f"example{example}", quick=args.quick)
-        elapsed = time.perf_counter() - start
-        print(f"example {example} ({elapsed:.1f} s): {json.dumps(summary)}")
+        code = hybridpg(["landscape", "--example", str(example),
+                         "--out", str(args.out / f"example{example}"), *flags])
+        if code:
+            return code
     return 0
 
 

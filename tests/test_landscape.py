@@ -189,7 +189,7 @@ def _strict(text: str) -> dict:
 
 
 def test_write_landscape_strict_json_and_figures(tmp_path: Path):
-    s2 = write_landscape(
+    s2, _ = write_landscape(
         2, tmp_path / "ex2", config=Example2Config(n_grid=40, refine=False), scales=()
     )
     assert set(s2) == {
@@ -206,7 +206,7 @@ def test_write_landscape_strict_json_and_figures(tmp_path: Path):
         assert (tmp_path / "ex2" / name).stat().st_size > 0
 
     cfg1 = Example1Config(n_grid=801, T=200, n_starts=4, max_iters=100)
-    s1 = write_landscape(1, tmp_path / "ex1", config=cfg1, lrs=())
+    s1, _ = write_landscape(1, tmp_path / "ex1", config=cfg1, lrs=())
     assert set(s1) == {
         "k_lin",
         "k_star",

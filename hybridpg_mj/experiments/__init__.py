@@ -5,4 +5,5 @@ def cli_commands() -> list:
     """``register(subparsers)`` functions of the experiment subcommands."""
     from hybridpg_mj.experiments import commands
 
-    return [commands.register_pendulum, commands.register_landscape]
+    return [commands.register_pendulum, commands.register_synthetic,
+            commands.register_landscape]

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.results import ResultsDir, check_out_dir
 
 
@@ -125,7 +124,7 @@ def cmd_pendulum(args: argparse.Namespace) -> int:
         if args.rerun:
             from hybridpg_mj.record import pendulum_recording
 
-            pendulum_recording(res, records, d.file("recording.rrd"))
+            pendulum_recording(res, records, d.file("recording.rrd"), pend.config_record(res))
     if not args.quiet:
         print(pendulum_table(summary, res, out))
     return 0
@@ -164,15 +163,87 @@ def pendulum_table(summary: dict, res, out: Path) -> str:
     return "\n".join(lines)
 
 
+# ----------------------------------------------------------------------------- synthetic
+
+
+def register_synthetic(sub) -> None:
+    from hybridpg_mj.experiments.synthetic import PRESETS
+
+    p = sub.add_parser("synthetic", help="Figure 3: hybrid vs model-free over the scale of f")
+    add_common_flags(p, list(PRESETS), "results/synthetic-PRESET")
+    p.add_argument("--theory", action="store_true",
+                   help="also measure the ℓ threshold against Theorem 1 (theory/threshold.json)")
+    p.set_defaults(func=cmd_synthetic)
+
+
+def cmd_synthetic(args: argparse.Namespace) -> int:
+    from hybridpg_mj.experiments import synthetic as syn
+
+    search = syn.PRESETS[args.preset]()
+    if args.iterations is not None:
+        search = dataclasses.replace(search, M=args.iterations)
+    kw = {"runs": args.runs} if args.runs is not None else {}
+    config = syn.SyntheticConfig(preset=args.preset, search=search, seed=args.seed,
+                                 threads=args.threads, **kw)
+    config.validate()
+    out = args.out or Path("results") / f"synthetic-{config.preset}"
+    check_out_dir(out, args.force)
+    progress = Progress(search.M, args.quiet, f"synthetic {config.preset}")
+    try:
+        res = syn.run_synthetic(config, progress)
+    finally:
+        progress.close()
+    theory = None
+    if args.theory:
+        from hybridpg_mj.experiments import theory as th
+
+        cfg = th.ThresholdConfig(systems=5) if args.runs is not None and args.runs < 20 else \
+            th.ThresholdConfig()
+        theory = th.threshold_summary(th.empirical_threshold(cfg))
+    with ResultsDir(out, args.force) as d:
+        summary = syn.write_results(res, d)
+        if theory is not None:
+            d.file("theory").mkdir()
+            d.json("theory/threshold.json", theory)
+        if args.rerun:
+            from hybridpg_mj.record import synthetic_recording
+
+            synthetic_recording(res, summary, syn.config_record(res), d.file("recording.rrd"))
+    if not args.quiet:
+        print(syn.summary_table(summary))
+        if theory is not None:
+            print(f"empirical threshold ℓ = {theory['empirical_threshold']:.4g}; Theorem 1 "
+                  f"(constants 1) ℓ = {theory['theoretical_threshold']['theorem']:.3g}; ratio "
+                  f"{theory['ratio_empirical_over_theoretical']['theorem']:.3g}")
+        print(f"results: {out}/  figures: {out}/fig3a_improvement_vs_ell.png, "
+              f"{out}/fig3b_samples_vs_ell.png")
+    return 0
+
+
 def register_landscape(sub) -> None:
     p = sub.add_parser("landscape", help="Figures 1, 2, 5: cost landscapes of Examples 1-2")
     p.add_argument("--example", type=int, choices=(1, 2), required=True)
-    p.add_argument("--out", type=Path, default=None, help="results directory")
-    p.add_argument("--force", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", type=Path, default=None,
+                   help="results directory (results/landscape-exampleN)")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.add_argument("--quick", action="store_true", help="coarse grids (for tests)")
     p.add_argument("--rerun", action="store_true", help="also write DIR/recording.rrd")
     p.set_defaults(func=cmd_landscape)
 
 
 def cmd_landscape(args: argparse.Namespace) -> int:
-    raise InputError("landscape: not wired yet")
+    from hybridpg_mj.experiments.landscape import write_landscape
+    from hybridpg_mj.jsonio import dumps
+
+    out = args.out or Path("results") / f"landscape-example{args.example}"
+    with ResultsDir(out, args.force) as d:
+        summary, result = write_landscape(args.example, d.path, quick=args.quick)
+        if args.rerun:
+            from hybridpg_mj.record import landscape_recording
+
+            landscape_recording(args.example, result, summary, d.file("recording.rrd"))
+    if not args.quiet:
+        print(dumps(summary, indent=2))
+        print(f"results: {out}/")
+    return 0

@@ -22,30 +22,40 @@ def _band(values: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, ...]:
 
 def learning_curves(path: Path, samples: np.ndarray, cost: np.ndarray, methods: list[str],
                     c_lin: float, c_star: float, band: tuple[float, float] = (0.1, 0.9)) -> None:
-    """Figure 4a: C(K_m) / C(K_lin) against samples, median and 10–90 % band per method.
+    """Figure 4a, two panels against samples, median and 10–90 % band per method:
+    C(K_m) / C(K_lin), and the gap still to go, (C(K_m) − C*) / (C(K_lin) − C*).
 
     A failed run's cost is +inf: it counts in the quantiles and is drawn at the top edge.
     """
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     labels = np.array(methods)
-    top = 2.0
-    for method in dict.fromkeys(methods):
-        sel = labels == method
-        rel = np.minimum(cost[sel] / c_lin, top)
-        x = np.median(samples[sel], axis=0)
-        med, lo, hi = _band(rel, *band)
-        failed = int(np.sum(~np.isfinite(cost[sel, -1])))
-        ax.plot(x, med, color=COLORS.get(method), label=f"{LABELS.get(method, method)}, "
-                f"{failed}/{sel.sum()} failed")
-        ax.fill_between(x, lo, hi, color=COLORS.get(method), alpha=0.25, linewidth=0)
-    ax.axhline(1.0, color="k", lw=0.8, ls=":", label="LQR (K_lin)")
-    ax.axhline(c_star / c_lin, color="tab:green", lw=0.8, ls="--", label="K* (reference)")
-    ax.set_yscale("log")
-    ax.set_ylim(0.9 * c_star / c_lin, top * 1.05)
-    ax.set_xlabel("samples (state transitions) per run")
-    ax.set_ylabel("C(K_m) / C(K_lin)   (failed runs at the top)")
-    ax.set_title(f"learning curves: median and {band[0]:.0%}-{band[1]:.0%} band")
-    ax.legend(fontsize=8)
+    curves = {"rel": cost / c_lin, "gap": (cost - c_star) / (c_lin - c_star)}
+    for ax, key in zip(axes, ("rel", "gap"), strict=True):
+        values = curves[key]
+        finite = values[np.isfinite(values)]
+        top = float(min(1e3, 1.5 * finite.max())) if finite.size else 2.0
+        for method in dict.fromkeys(methods):
+            sel = labels == method
+            x = np.median(samples[sel], axis=0)
+            med, lo, hi = _band(np.minimum(values[sel], top), *band)
+            failed = int(np.sum(~np.isfinite(cost[sel, -1])))
+            ax.plot(x, med, color=COLORS.get(method),
+                    label=f"{LABELS.get(method, method)}, {failed}/{sel.sum()} failed")
+            ax.fill_between(x, lo, hi, color=COLORS.get(method), alpha=0.25, linewidth=0)
+        ax.set_yscale("log")
+        ax.set_xlabel("samples (state transitions) per run")
+        ax.set_ylim(top=top * 1.1)
+        if key == "rel":
+            ax.axhline(1.0, color="k", lw=0.8, ls=":", label="LQR (K_lin)")
+            ax.axhline(c_star / c_lin, color="tab:green", lw=0.8, ls="--", label="K* (reference)")
+            ax.set_ylim(bottom=0.9 * c_star / c_lin)
+            ax.set_ylabel("C(K_m) / C(K_lin)   (failed runs at the top)")
+        else:
+            ax.axhline(0.02, color="tab:green", lw=0.8, ls="--", label="98 % of the improvement")
+            ax.set_ylim(bottom=1e-4)
+            ax.set_ylabel("(C(K_m) − C*) / (C(K_lin) − C*)")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"learning curves: median and {band[0]:.0%}-{band[1]:.0%} band")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -18,12 +18,10 @@ The compute functions (:func:`example1_landscape`, :func:`example2_landscape`,
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import scipy.ndimage
@@ -31,6 +29,7 @@ import scipy.optimize
 
 from hybridpg_mj.control.lqr import lqr
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.jsonio import write_json
 from hybridpg_mj.plants.analytic import SyntheticPlant
 from hybridpg_mj.rollout import evaluate
 
@@ -202,23 +201,6 @@ def gradient_descent(
         converged[good[done]] = True
         running[good[done]] = False
     return DescentResult(k=k, converged=converged, left=left, iterations=iters)
-
-
-def _json_ready(obj: Any) -> Any:
-    """Numpy scalars/arrays to Python; non-finite floats to ``None`` (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): _json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_ready(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _json_ready(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
 
 
 # --------------------------------------------------------------------------- Example 1
@@ -686,8 +668,10 @@ def write_landscape(
     config: Example1Config | Example2Config | None = None,
     scales: tuple[float, ...] = (0.5, 0.25),
     lrs: tuple[float, ...] | None = None,
-) -> dict:
-    """Compute example 1 or 2; write ``summary.json``, ``details.json``, PNGs; return the summary.
+) -> tuple[dict, Example1Result | Example2Result]:
+    """Compute example 1 or 2; write ``summary.json``, ``details.json``, PNGs.
+
+    Returns the summary and the result (for the recording).
 
     ``summary.json`` holds the summary keys only; ``details.json`` the config, figure
     names and the extra checks: for example 1 the descent outcomes, also for each step in
@@ -728,10 +712,6 @@ def write_landscape(
         }
     else:
         raise InputError(f"example must be 1 or 2, got {example!r}")
-    (out_dir / "summary.json").write_text(
-        json.dumps(_json_ready(summary), indent=2, allow_nan=False) + "\n"
-    )
-    (out_dir / "details.json").write_text(
-        json.dumps(_json_ready(details), indent=2, allow_nan=False) + "\n"
-    )
-    return summary
+    write_json(out_dir / "summary.json", summary)
+    write_json(out_dir / "details.json", details)
+    return summary, (r1 if example == 1 else r2)

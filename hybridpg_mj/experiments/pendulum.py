@@ -40,12 +40,27 @@ def paper_search() -> SearchConfig:
 
 
 def default_search() -> SearchConfig:
-    """Our measured choice (README, "Choosing the default preset")."""
+    """Our measured choice (README, "Presets"): two-point estimator on a random orthogonal
+    frame (J = d = 4), heavy-ball momentum, a 0.1 trust region on each step, T = 600."""
     return SearchConfig(estimator="two_point", step="momentum", eta=1e-3, beta=0.9, r=0.01,
-                        J=4, orthogonal=True, T=600, M=150, max_step=0.05, eval_T=2000)
+                        J=4, orthogonal=True, T=600, M=120, max_step=0.1, eval_T=2000)
 
 
-PRESETS: dict[str, Callable[[], SearchConfig]] = {"paper": paper_search, "default": default_search}
+def plain_search() -> SearchConfig:
+    """Algorithm 1's plain fixed step with the default's estimator: the baseline step rule."""
+    return SearchConfig(estimator="two_point", step="fixed", eta=2e-3, r=0.01, J=4,
+                        orthogonal=True, T=600, M=300, max_step=0.05, eval_T=2000)
+
+
+def budget_search() -> SearchConfig:
+    """The default's search at the paper's horizon T = 2000 and budget (M = 187 iterations
+    of 8 rollouts: 2.99 M samples per run, the paper's 500 x 3 x 2000 = 3 M)."""
+    return dataclasses.replace(default_search(), T=2000, M=187)
+
+
+PRESETS: dict[str, Callable[[], SearchConfig]] = {
+    "paper": paper_search, "default": default_search, "plain": plain_search,
+    "budget": budget_search}
 
 
 @dataclass(frozen=True)
@@ -231,6 +246,7 @@ def run_records(res: PendulumResult) -> list[dict]:
             "samples_to_98pct": s98[i],
             "spectral_radius_lin": rho,
             "cost_curve": sr.cost[i],
+            "K_curve": sr.K[i].reshape(sr.K.shape[1], -1),
             "grad_norm_curve": sr.grad_norm[i],
         })
     return records

@@ -8,6 +8,7 @@ half-written results directory.  A non-empty target is refused unless ``force``.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -38,6 +39,9 @@ class ResultsDir:
     def __enter__(self) -> ResultsDir:
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        self.path.chmod(0o777 & ~umask)  # mkdtemp makes it private; results are not
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

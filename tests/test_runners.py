@@ -1,0 +1,31 @@
+"""The headless runners, in their --quick modes (thin over the same library code)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "runners" / script), *args],
+                          capture_output=True, text=True, cwd=cwd)
+
+
+def test_fig4_runner_quick(tmp_path):
+    proc = _run("fig4_pendulum.py", "--quick", "--plant", "cartpole-analytic", "--out", "res",
+                cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "res" / "summary.json").read_text())
+    assert summary["runs"] == 3 and "hybrid" in proc.stdout
+    assert (tmp_path / "res" / "fig4a_learning_curves.png").exists()
+
+
+def test_fig1_fig2_runner_quick(tmp_path):
+    proc = _run("fig1_fig2_landscapes.py", "--quick", "--out", "land", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    s1 = json.loads((tmp_path / "land" / "example1" / "summary.json").read_text())
+    s2 = json.loads((tmp_path / "land" / "example2" / "summary.json").read_text())
+    assert s1["descent_from_k_lin_reaches_k_star"] and s1["n_local_minima"] >= 2
+    assert s2["n_finite_components"] >= 2
