@@ -54,8 +54,8 @@ def python_loop_rollout(
             for j in range(1, plant.n):
                 u = u + K[i, :, j] * x[j]
             u = -u
-            acc_x += q * x * x
-            acc_u += r * u * u
+            acc_x += x * x * q  # the engine's order: (x x) q
+            acc_u += u * u * r
             X[i, t], U[i, t] = x, u
             if t == T:
                 break
@@ -75,18 +75,19 @@ def _stable_gains(plant: MujocoPlant, batch: int, rng: np.random.Generator) -> n
 
 
 def run_bench(
-    plant: MujocoPlant, batch: int = 512, steps: int = 1000, threads: int = 2, seed: int = 0
+    plant: MujocoPlant, batch: int = 512, steps: int = 1000, threads: int = 2, seed: int = 0,
+    repeats: int = 3,
 ) -> dict:
-    """Measure the three rates in one run; returns the ``hybridpg bench`` JSON object."""
+    """Measure the three rates in one run; returns the ``hybridpg bench`` JSON object.
+
+    The engine and the open-loop rollout are timed ``repeats`` times, interleaved, and
+    the best of each is kept (the machine is shared: the best is the least disturbed);
+    the slow Python loop is timed once.
+    """
     rng = np.random.default_rng(seed)
     K = _stable_gains(plant, batch, rng)
     x0 = np.array([0.1, 0.1, 0.0, 0.0])[: plant.n]
     Q, R = np.eye(plant.n), np.eye(plant.p)
-
-    evaluate(plant, K, x0, 10, Q, R, threads=threads)  # builds and warms the batch
-    t0 = time.perf_counter()
-    evaluate(plant, K, x0, steps, Q, R, threads=threads)
-    engine = batch * steps / (time.perf_counter() - t0)
 
     m = plant.model
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -96,11 +97,18 @@ def run_bench(
     initial = np.tile(state0, (batch, 1))
     control = 0.01 * rng.standard_normal((batch, steps, m.nu))
     datas = [mujoco.MjData(m) for _ in range(threads)]
+
+    engine = open_loop = 0.0
+    evaluate(plant, K, x0, 10, Q, R, threads=threads)  # builds and warms the batch
     with mj_rollout.Rollout(nthread=threads) as roll:
-        roll.rollout(m, datas, initial, control[:, :10])  # warm the pool
-        t0 = time.perf_counter()
-        roll.rollout(m, datas, initial, control)
-        open_loop = batch * steps / (time.perf_counter() - t0)
+        roll.rollout(m, datas, initial, control[:, :10])  # warms the pool
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            evaluate(plant, K, x0, steps, Q, R, threads=threads)
+            engine = max(engine, batch * steps / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            roll.rollout(m, datas, initial, control)
+            open_loop = max(open_loop, batch * steps / (time.perf_counter() - t0))
 
     t0 = time.perf_counter()
     python_loop_rollout(plant, K, x0, steps, Q, R)

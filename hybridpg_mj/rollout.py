@@ -73,17 +73,24 @@ def _batch_inputs(
 
 
 def _quad_terms(W: np.ndarray):
-    """``f(x) -> (b, k)``: per-coordinate terms of ``xᵀ W x``, elementwise only."""
+    """``f(x, acc)``: add the per-coordinate terms of ``xᵀ W x`` to ``acc: (b, k)``,
+    elementwise only."""
     if np.count_nonzero(W - np.diag(np.diag(W))) == 0:
         w = np.diag(W).copy()
-        return lambda x: w * x * x
+
+        def diagonal(x: np.ndarray, acc: np.ndarray) -> None:
+            tmp = x * x
+            tmp *= w
+            acc += tmp
+
+        return diagonal
     pairs = [(i, j, W[i, j]) for j in range(W.shape[0]) for i in range(W.shape[0]) if W[i, j]]
 
-    def terms(x: np.ndarray) -> np.ndarray:
+    def terms(x: np.ndarray, acc: np.ndarray) -> None:
         out = np.zeros_like(x)
         for i, j, w in pairs:
             out[:, j] += x[:, i] * w * x[:, j]
-        return out
+        acc += out
 
     return terms
 
@@ -135,8 +142,8 @@ def evaluate(
             np.negative(u, out=u)
             if not all_alive:
                 u[~alive] = 0.0  # a diverged system is parked at the origin with u = 0
-            acc_x += q_terms(x)
-            acc_u += r_terms(u)
+            q_terms(x, acc_x)
+            r_terms(u, acc_u)
             if trajectories:
                 X_all[:, t], U_all[:, t] = x, u
             if t == T:
