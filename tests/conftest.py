@@ -1,3 +1,8 @@
+import os
+
+# headless: dm_control must not look for a display (it is only a reference in the tests)
+os.environ.setdefault("MUJOCO_GL", "disable")
+
 import numpy as np
 import pytest
 

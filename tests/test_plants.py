@@ -124,3 +124,23 @@ def test_bad_mjcf_is_an_input_error(tmp_path):
         make_plant("cartpole", path=str(tmp_path / "missing.xml"))
     with pytest.raises(InputError, match="unknown plant"):
         make_plant("nope")
+
+
+def test_state_layout_and_step_agree_with_dm_control(cartpole, rng):
+    """dm_control's named indexing is an independent reference for 'joints by name':
+    writing x through physics.named and stepping gives our plant's step exactly."""
+    from dm_control import mujoco as dm_mujoco
+
+    physics = dm_mujoco.Physics.from_xml_path(str(model_path("cartpole.xml")))
+    X = rng.uniform(-1, 1, (5, 4))
+    U = rng.uniform(-5, 5, (5, 1))
+    expected = cartpole.step(X, U)
+    for x, u, x_next in zip(X, U, expected, strict=True):
+        with physics.reset_context():
+            physics.named.data.qpos["slider"], physics.named.data.qpos["hinge"] = x[0], x[1]
+            physics.named.data.qvel["slider"], physics.named.data.qvel["hinge"] = x[2], x[3]
+        physics.named.data.ctrl["force"] = u[0]
+        physics.step()
+        got = [physics.named.data.qpos["slider"][0], physics.named.data.qpos["hinge"][0],
+               physics.named.data.qvel["slider"][0], physics.named.data.qvel["hinge"][0]]
+        np.testing.assert_array_equal(got, x_next)

@@ -23,7 +23,7 @@ import numpy as np
 
 from hybridpg_mj.control import linearize, lqr
 from hybridpg_mj.errors import InputError
-from hybridpg_mj.experiments.results import quantile
+from hybridpg_mj.experiments.results import check_run_settings, quantile
 from hybridpg_mj.plants import Plant, make_plant
 from hybridpg_mj.rollout import Criterion
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
@@ -96,14 +96,7 @@ class PendulumConfig:
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
-        if self.runs < 1:
-            raise InputError(f"runs must be >= 1, got {self.runs}")
-        if self.seed < 0:
-            raise InputError(f"seed must be >= 0, got {self.seed}")
-        try:
-            self.search.validate()
-        except ValueError as err:
-            raise InputError(str(err)) from None
+        check_run_settings(self.runs, self.seed, self.search)
         for lo, hi in self.box:
             if not lo <= hi:
                 raise InputError(f"box interval [{lo}, {hi}] is empty")

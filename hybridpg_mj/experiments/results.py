@@ -72,6 +72,18 @@ class ResultsDir:
                 fh.write(dumps(row) + "\n")
 
 
+def check_run_settings(runs: int, seed: int, search) -> None:
+    """The settings every experiment shares: ``runs >= 1``, ``seed >= 0``, a valid search."""
+    if runs < 1:
+        raise InputError(f"runs must be >= 1, got {runs}")
+    if seed < 0:
+        raise InputError(f"seed must be >= 0, got {seed}")
+    try:
+        search.validate()
+    except ValueError as err:
+        raise InputError(str(err)) from None
+
+
 def quantile(values: np.ndarray, q: float) -> float:
     """Quantile without interpolation (a value of some run; ``±inf`` values allowed)."""
     values = np.asarray(values, dtype=float)

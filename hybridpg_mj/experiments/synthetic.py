@@ -63,7 +63,7 @@ import numpy as np
 
 from hybridpg_mj.control import lqr
 from hybridpg_mj.errors import InputError
-from hybridpg_mj.experiments.results import quantile
+from hybridpg_mj.experiments.results import check_run_settings, quantile
 from hybridpg_mj.plants.analytic import SyntheticPlant, paper_synthetic_f
 from hybridpg_mj.plants.base import NumpyPlant
 from hybridpg_mj.rollout import Criterion, evaluate
@@ -368,18 +368,11 @@ class SyntheticConfig:
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
-        if self.runs < 1:
-            raise InputError(f"runs must be >= 1, got {self.runs}")
-        if self.seed < 0:
-            raise InputError(f"seed must be >= 0, got {self.seed}")
+        check_run_settings(self.runs, self.seed, self.search)
         if len(self.ells) < 1 or not all(np.isfinite(e) and e >= 0 for e in self.ells):
             raise InputError(f"ells must be finite and >= 0, got {list(self.ells)}")
         if not self.converge_rtol > 0:
             raise InputError(f"converge_rtol must be > 0, got {self.converge_rtol}")
-        try:
-            self.search.validate()
-        except ValueError as err:
-            raise InputError(str(err)) from None
         if self.search.estimator != "one_point" and self.search.orthogonal \
                 and self.search.J > N_STATE * N_INPUT:
             raise InputError(f"orthogonal directions need J <= {N_STATE * N_INPUT}")

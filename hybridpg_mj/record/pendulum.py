@@ -92,25 +92,32 @@ def _log_cartpole(rec: rr.RecordingStream, label: str, X: np.ndarray, U: np.ndar
 
 
 def blueprint() -> rrb.Blueprint:
-    """Default layout: animation and signals left, learning curves and config right."""
+    """Default layout: animation and signals left; learning curves, per-run series (one
+    quantity per tab, so the scales do not mix) and the config right.  The time panel
+    starts on ``sim_time`` so the animation plays; switch to ``iteration`` for the search."""
+    per_run = [
+        rrb.TimeSeriesView(origin="runs", contents=f"$origin/{method}/*/{what}",
+                           name=f"{what}: {method}")
+        for what in ("K", "cost") for method in ("hybrid", "model_free")
+    ] + [rrb.TimeSeriesView(origin="runs", contents=f"$origin/*/*/{what}", name=what)
+         for what in ("grad_norm", "samples")]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(origin="cartpole", name="closed loop from x0",
-                                  contents=["+ cartpole/**", "- cartpole/*/x", "- cartpole/*/u"]),
+                rrb.Spatial3DView(origin="cartpole", name="closed loop from x0 (LQR, hybrid, "
+                                  "model-free, front to back)",
+                                  contents=["+ $origin/**", "- $origin/*/x", "- $origin/*/u"]),
                 rrb.Tabs(*[rrb.TimeSeriesView(origin=f"cartpole/{k}", name=f"x(t), u(t): {k}")
                            for k in ("lqr", "hybrid", "model_free")]),
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin="summary", name="C(K_m)/C(K_lin): median, 10-90 %"),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin="runs/hybrid", name="hybrid runs"),
-                    rrb.TimeSeriesView(origin="runs/model_free", name="model-free runs"),
-                ),
+                rrb.Tabs(*per_run),
                 rrb.TextDocumentView(origin="config", name="config"),
             ),
             column_shares=[1, 1],
         ),
+        rrb.TimePanel(timeline="sim_time"),
         collapse_panels=False,
     )
 
