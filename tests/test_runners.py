@@ -29,3 +29,20 @@ def test_fig1_fig2_runner_quick(tmp_path):
     s2 = json.loads((tmp_path / "land" / "example2" / "summary.json").read_text())
     assert s1["descent_from_k_lin_reaches_k_star"] and s1["n_local_minima"] >= 2
     assert s2["n_finite_components"] >= 2
+
+
+def test_fig3_runner_quick_with_theory_and_recording(tmp_path):
+    proc = _run("fig3_synthetic.py", "--quick", "--theory", "--rerun", "--out", "syn",
+                cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "syn"
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["ells"]) == 8 and set(summary["methods"]) == {"hybrid", "model_free"}
+    for rows in summary["methods"].values():
+        assert len(rows) == 8
+        assert {"ell", "improvement_median", "improvement_p25", "improvement_p75",
+                "samples_median", "stabilised_rate"} <= set(rows[0])
+    theory = json.loads((out / "theory" / "threshold.json").read_text())
+    assert theory["ratio_empirical_over_theoretical"]["theorem"] > 1  # the bound is conservative
+    assert (out / "recording.rrd").stat().st_size > 0
+    assert (out / "fig3a_improvement_vs_ell.png").exists()
