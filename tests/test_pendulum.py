@@ -131,3 +131,16 @@ def test_default_preset_reproduces_the_papers_claims_on_20_runs():
     ok = np.array(res.methods) == "model_free"
     final = res.search.cost[ok, -1]
     assert np.all(final[np.isfinite(final)] < res.c_lin)  # stabilised ones improve on LQR
+
+
+def test_least_squares_linear_model_gives_nearly_the_same_k_lin():
+    """(A, B) estimated from 200 one-step transitions near the origin (scale 1e-3): the
+    LQR gain is within 1e-4 relative of the finite-difference one (measured: 4e-7), and
+    still stabilises."""
+    import dataclasses
+
+    base = _quick(runs=1, M=1)
+    ls = pend.run_pendulum(dataclasses.replace(base, linear_model="lstsq"))
+    fd = pend.run_pendulum(base)
+    assert np.linalg.norm(ls.k_lin - fd.k_lin) < 1e-4 * np.linalg.norm(fd.k_lin)
+    assert np.isfinite(ls.c_lin) and ls.search.stabilised[0]

@@ -81,6 +81,8 @@ def register_pendulum(sub) -> None:
     p = sub.add_parser("pendulum", help="Figure 4: hybrid vs model-free on the cart-pole")
     p.add_argument("--plant", default=DEFAULT_PLANT,
                    choices=[k for k in PLANTS if k.startswith("cartpole")])
+    p.add_argument("--linear-model", default="fd", choices=("fd", "lstsq"),
+                   help="(A, B) for K_lin: finite differences, or least squares from data")
     add_common_flags(p, list(PRESETS), "results/pendulum-PLANT-PRESET")
     p.set_defaults(func=cmd_pendulum)
 
@@ -93,7 +95,7 @@ def pendulum_config(args: argparse.Namespace):
         search = dataclasses.replace(search, M=args.iterations)
     kw = {"runs": args.runs} if args.runs is not None else {}
     return PendulumConfig(plant=args.plant, preset=args.preset, search=search, seed=args.seed,
-                          threads=args.threads, **kw)
+                          threads=args.threads, linear_model=args.linear_model, **kw)
 
 
 def cmd_pendulum(args: argparse.Namespace) -> int:

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hybridpg_mj.control import linearize, lqr
+from hybridpg_mj.control import identify_least_squares, linearize, lqr
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.results import check_run_settings, quantile
 from hybridpg_mj.plants import Plant, make_plant
@@ -83,6 +83,10 @@ class PendulumConfig:
     """Diagonal of Q."""
     r: tuple[float, ...] = (1.0,)
     """Diagonal of R."""
+    linear_model: str = "fd"
+    """Where (A, B) for K_lin come from: "fd" (finite differences: mjd_transitionFD for
+    MuJoCo) or "lstsq" (least squares on 200 random one-step transitions near the origin,
+    the paper's "estimated from data")."""
     box: tuple[tuple[float, float], ...] = PAPER_BOX
     """Model-free initial gains: uniform per state coordinate [y, φ, ẏ, φ̇]."""
     init_batch: int = 4096
@@ -97,6 +101,8 @@ class PendulumConfig:
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
         check_run_settings(self.runs, self.seed, self.search)
+        if self.linear_model not in ("fd", "lstsq"):
+            raise InputError(f"linear_model must be 'fd' or 'lstsq', got {self.linear_model!r}")
         for lo, hi in self.box:
             if not lo <= hi:
                 raise InputError(f"box interval [{lo}, {hi}] is empty")
@@ -159,7 +165,11 @@ def run_pendulum(
         raise InputError(f"plant {config.plant} has n={plant.n}, p={plant.p}")
     Q, R = np.diag(config.q), np.diag(config.r)
     s = config.search
-    A, B = linearize(plant)
+    if config.linear_model == "fd":
+        A, B = linearize(plant)
+    else:
+        sysid_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2,)))
+        A, B = identify_least_squares(plant, sysid_rng)
     k_lin = lqr(A, B, Q, R).K
     runs = config.runs
     problem = Problem.shared(plant, Q, R, np.array(config.x0), 2 * runs,
