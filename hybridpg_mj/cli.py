@@ -50,6 +50,33 @@ def _weights(args: argparse.Namespace, n: int, p: int) -> tuple[np.ndarray, np.n
     return check_weights(np.diag(q), np.diag(r), n, p)
 
 
+def _plant(args: argparse.Namespace):
+    """The plant of ``--plant``, with ``--mjcf`` for a MuJoCo plant."""
+    if args.mjcf is None:
+        return make_plant(args.plant)
+    if args.plant != "cartpole":
+        raise InputError(f"--mjcf applies to MuJoCo plants only, not to {args.plant!r}")
+    return make_plant(args.plant, path=args.mjcf)
+
+
+MAX_T = 1_000_000
+MAX_THREADS = 256
+
+
+def _horizon(text: str) -> int:
+    value = _positive_int(text)
+    if value > MAX_T:
+        raise argparse.ArgumentTypeError(f"must be <= {MAX_T}, got {value}")
+    return value
+
+
+def _threads(text: str) -> int:
+    value = _positive_int(text)
+    if value > MAX_THREADS:
+        raise argparse.ArgumentTypeError(f"must be <= {MAX_THREADS}, got {value}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -63,7 +90,7 @@ def _positive_int(text: str) -> int:
 def cmd_linearize(args: argparse.Namespace) -> int:
     from hybridpg_mj.control import linearize, lqr
 
-    plant = make_plant(args.plant, **({"path": args.mjcf} if args.mjcf else {}))
+    plant = _plant(args)
     Q, R = _weights(args, plant.n, plant.p)
     A, B = linearize(plant)
     sol = lqr(A, B, Q, R)
@@ -76,7 +103,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
 def cmd_cost(args: argparse.Namespace) -> int:
     from hybridpg_mj.rollout import evaluate
 
-    plant = make_plant(args.plant, **({"path": args.mjcf} if args.mjcf else {}))
+    plant = _plant(args)
     K = parse_matrix(args.K, "--K", (plant.p, plant.n))
     x0 = parse_matrix(args.x0, "--x0", (plant.n,)) if args.x0 else np.array(PAPER_X0)
     Q, R = _weights(args, plant.n, plant.p)
@@ -120,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plant(p)
     p.add_argument("--K", required=True, help="gain as a JSON nested list, shape (p, n)")
     p.add_argument("--x0", help=f"initial state as a JSON list (default {PAPER_X0})")
-    p.add_argument("--T", type=_positive_int, default=2000, help="horizon in steps")
+    p.add_argument("--T", type=_horizon, default=2000, help=f"horizon in steps (<= {MAX_T})")
     p.add_argument("--q", help="diagonal of Q as a JSON list (default: ones)")
     p.add_argument("--r", help="diagonal of R as a JSON list (default: ones)")
     p.add_argument("--json", action="store_true", help="JSON output (the only format)")
@@ -129,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="engine vs open-loop vs Python-loop env-steps/s")
     p.add_argument("--batch", type=_positive_int, default=512)
     p.add_argument("--steps", type=_positive_int, default=1000)
-    p.add_argument("--threads", type=_positive_int, default=2)
+    p.add_argument("--threads", type=_threads, default=2, help=f"<= {MAX_THREADS}")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 
@@ -161,6 +188,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except OSError as err:  # e.g. the disk filled up while writing results
+        print(f"hybridpg: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

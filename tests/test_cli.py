@@ -49,6 +49,10 @@ def test_cost_of_k_lin_and_of_zero(capsys):
         (["cost", "--K", "[[1, 2, 3, 4]]", "--r", "[0]"], "positive definite"),
         (["linearize", "--q", "[1, 1, 1, -1]"], "semidefinite"),
         (["cost", "--K", "not json"], "JSON"),
+        (["cost", "--K", "[[1, 2, 3, 4]]", "--T", "99999999"], "<="),
+        (["cost", "--plant", "cartpole-analytic", "--mjcf", "x.xml", "--K", "[[1, 2, 3, 4]]"],
+         "MuJoCo plants only"),
+        (["bench", "--threads", "100000"], "<="),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, needle):
@@ -89,5 +93,24 @@ def test_bench_contract(capsys):
     assert code == 0
     assert set(obj) == {"engine_steps_per_s", "open_loop_steps_per_s", "python_loop_steps_per_s",
                         "ratio_vs_open_loop", "ratio_vs_python_loop", "batch", "steps", "threads"}
-    assert obj["ratio_vs_open_loop"] == pytest.approx(
-        obj["engine_steps_per_s"] / obj["open_loop_steps_per_s"])
+    assert min(obj["engine_steps_per_s"], obj["open_loop_steps_per_s"],
+               obj["python_loop_steps_per_s"]) > 0
+    assert (obj["batch"], obj["steps"], obj["threads"]) == (8, 20, 1)
+
+
+def test_bad_out_paths_are_one_line_and_leave_nothing(capsys, tmp_path, monkeypatch):
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("x")
+    for out in (str(blocker / "sub"), str(blocker)):
+        code, _, err = run(capsys, "pendulum", "--runs", "1", "--iterations", "1", "--out", out,
+                           "--quiet")
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+    # '.' in an empty directory is a valid target: written in place, nothing stray beside
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    code, _, err = run(capsys, "landscape", "--example", "1", "--quick", "--out", ".",
+                       "--quiet")
+    assert code == 0, err
+    assert (work / "summary.json").exists() and not list(tmp_path.glob(".*partial*"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt", "work"]

@@ -38,7 +38,9 @@ def test_hybrid_regression_stabilisation_rate_and_improvement(quick_result):
     assert s["c_star"] < s["c_lin"]
     # the model-free baseline was run from the paper's box and is reported
     mf = s["methods"]["model_free"]
-    assert 0.0 <= mf["stabilised_rate"] <= 1.0 and mf["runs"] == 3
+    assert mf["runs"] == 3
+    # the box gains stabilise but are far worse than LQR (measured: 1.6-6.5 x C(K_lin))
+    assert np.all(quick_result.search.cost[3:, 0] > s["c_lin"])
     K0 = quick_result.search.K[3:, 0, 0]
     assert np.all(K0[:, [0, 2]] <= 0) and np.all(K0[:, [1, 3]] >= 0)
     assert np.all(np.abs(K0) <= 15)
@@ -144,3 +146,12 @@ def test_least_squares_linear_model_gives_nearly_the_same_k_lin():
     fd = pend.run_pendulum(base)
     assert np.linalg.norm(ls.k_lin - fd.k_lin) < 1e-4 * np.linalg.norm(fd.k_lin)
     assert np.isfinite(ls.c_lin) and ls.search.stabilised[0]
+
+
+def test_a_run_does_not_depend_on_how_many_runs_there_are():
+    """Run j of each method draws from SeedSequence(seed, (1, method, j)) alone: with 1 or 2
+    runs per method, model-free run 0 (same box gain) follows the same path exactly."""
+    one = pend.run_pendulum(_quick(runs=1, M=5, plant="cartpole-analytic"))
+    two = pend.run_pendulum(_quick(runs=2, M=5, plant="cartpole-analytic"))
+    np.testing.assert_array_equal(one.search.K[1], two.search.K[2])  # model-free run 0
+    np.testing.assert_array_equal(one.search.K[0], two.search.K[0])  # hybrid run 0

@@ -105,14 +105,18 @@ def test_plants_differ_by_second_order_per_step(rng):
 
 
 def test_state_is_looked_up_by_name(tmp_path):
-    """Reordering joints in the MJCF does not change x = [y, φ, ẏ, φ̇]."""
+    """An MJCF whose qpos addresses differ (an unrelated joint declared first) gives the
+    same x = [y, φ, ẏ, φ̇] and the same dynamics: nothing relies on a bare index."""
     xml = model_path("cartpole.xml").read_text()
-    plant = MujocoPlant(model_path("cartpole.xml"), ("hinge", "slider"), ("force",))
+    dummy = ('<body name="spinner" pos="0 2 0"><joint name="spin" type="hinge" axis="0 0 1"/>'
+             '<inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body>\n    ')
+    shifted = tmp_path / "shifted.xml"
+    shifted.write_text(xml.replace('<body name="cart"', dummy + '<body name="cart"', 1))
+    plant = MujocoPlant(shifted, ("slider", "hinge"), ("force",))
+    assert list(plant.qpos_ids) == [1, 2] and list(plant.qvel_ids) == [1, 2]
     base = make_plant("cartpole")
     x = np.array([[0.1, 0.3, -0.2, 0.4]])
-    swapped = plant.step(x[:, [1, 0, 3, 2]], np.ones((1, 1)))[:, [1, 0, 3, 2]]
-    np.testing.assert_array_equal(swapped, base.step(x, np.ones((1, 1))))
-    assert "hinge" in xml
+    np.testing.assert_array_equal(plant.step(x, np.ones((1, 1))), base.step(x, np.ones((1, 1))))
 
 
 def test_bad_mjcf_is_an_input_error(tmp_path):

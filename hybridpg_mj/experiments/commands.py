@@ -1,6 +1,7 @@
 """The experiment subcommands of ``hybridpg``: flags, progress bar, files, the final table.
 
-This is the only place (with ``runners/``) where experiments do I/O.
+The experiments' compute functions are pure; their ``write_*`` / figure functions are
+called only from here (and so from ``runners/``), inside a :class:`ResultsDir`.
 """
 
 from __future__ import annotations
@@ -27,13 +28,20 @@ def add_common_flags(p: argparse.ArgumentParser, presets: list[str], default_out
     p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.add_argument("--rerun", action="store_true", help="also write DIR/recording.rrd")
-    p.add_argument("--threads", type=_positive_int, default=None, help="rollout threads")
+    p.add_argument("--threads", type=_threads, default=None, help="rollout threads (<= 256)")
 
 
 def _positive_int(text: str) -> int:
     value = _int(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
+    return value
+
+
+def _threads(text: str) -> int:
+    value = _positive_int(text)
+    if value > 256:
+        raise argparse.ArgumentTypeError(f"must be <= 256, got {value}")
     return value
 
 
@@ -174,7 +182,8 @@ def register_synthetic(sub) -> None:
     p = sub.add_parser("synthetic", help="Figure 3: hybrid vs model-free over the scale of f")
     add_common_flags(p, list(PRESETS), "results/synthetic-PRESET")
     p.add_argument("--theory", action="store_true",
-                   help="also measure the ℓ threshold against Theorem 1 (theory/threshold.json)")
+                   help="also measure the ℓ threshold against Theorem 1 on 20 fixed systems "
+                        "(5 when --runs < 20): theory/threshold.json")
     p.set_defaults(func=cmd_synthetic)
 
 
@@ -199,14 +208,20 @@ def cmd_synthetic(args: argparse.Namespace) -> int:
     if args.theory:
         from hybridpg_mj.experiments import theory as th
 
-        cfg = th.ThresholdConfig(systems=5) if args.runs is not None and args.runs < 20 else \
-            th.ThresholdConfig()
-        theory = th.threshold_summary(th.empirical_threshold(cfg))
+        # 20 fixed systems; a quick run (--runs below 20) measures the threshold on 5
+        systems = 5 if args.runs is not None and args.runs < 20 else 20
+        t_search = th.threshold_search()
+        if args.iterations is not None:
+            t_search = dataclasses.replace(t_search, M=args.iterations)
+        cfg = th.ThresholdConfig(systems=systems, seed=args.seed, search=t_search)
+        theory_res = th.empirical_threshold(cfg)
+        theory, theory_time = th.threshold_summary(theory_res), theory_res.wall_time
     with ResultsDir(out, args.force) as d:
         summary = syn.write_results(res, d)
         if theory is not None:
             d.file("theory").mkdir()
             d.json("theory/threshold.json", theory)
+            d.json("theory/timing.json", theory_time)
         if args.rerun:
             from hybridpg_mj.record import synthetic_recording
 

@@ -126,9 +126,15 @@ class PendulumResult:
     wall_time: dict
 
 
-def run_generator(seed: int, index: int) -> np.random.Generator:
-    """The generator of run ``index`` (hybrid runs first): ``SeedSequence(seed, (1, index))``."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1, index)))
+def spawn_key(method: str, run: int) -> tuple[int, int, int]:
+    """Run ``run`` of ``method``'s generator key ``(1, method index, run)``: a run's
+    randomness does not depend on how many runs the experiment has."""
+    return (1, METHODS.index(method), run)
+
+
+def run_generator(seed: int, method: str, run: int) -> np.random.Generator:
+    """The generator of run ``run`` of ``method``: ``SeedSequence(seed, spawn_key)``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=spawn_key(method, run)))
 
 
 def sample_box_gains(
@@ -190,7 +196,7 @@ def run_pendulum(
     t_init = time.perf_counter()
 
     K0 = np.concatenate([np.repeat(k_lin[None], runs, axis=0), K_mf])
-    rngs = [run_generator(config.seed, i) for i in range(2 * runs)]
+    rngs = [run_generator(config.seed, method, j) for method in METHODS for j in range(runs)]
     result = policy_search(problem, K0, s, rngs, progress)
     t_end = time.perf_counter()
     return PendulumResult(
@@ -236,7 +242,7 @@ def run_records(res: PendulumResult) -> list[dict]:
             "method": method,
             "run": i,
             "seed": cfg.seed,
-            "spawn_key": [1, i],
+            "spawn_key": list(spawn_key(method, i % cfg.runs)),
             "K_initial": sr.K[i, 0],
             "K_final": K_final,
             "final_cost": sr.cost[i, -1],
@@ -284,6 +290,7 @@ def summary(res: PendulumResult) -> dict:
         "k_star": res.optimum.K,
         "available_improvement": (res.c_lin - res.optimum.cost) / res.c_lin,
         "model_free_init_acceptance": res.init_accepted / res.init_draws,
+        "model_free_init_draws": res.init_draws,
         "methods": methods,
     }
 

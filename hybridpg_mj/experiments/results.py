@@ -20,24 +20,38 @@ from hybridpg_mj.errors import InputError
 from hybridpg_mj.jsonio import dumps, write_json
 
 
-def check_out_dir(out: Path, force: bool) -> None:
-    """Refuse a non-empty ``out`` unless ``force``; refuse a file in its place."""
+def check_out_dir(out: Path, force: bool) -> Path:
+    """Refuse a non-empty ``out`` unless ``force``, a file in its place or on its path, the
+    root, and a path whose nearest existing ancestor is not writable.  Returns it resolved."""
+    out = Path(out).expanduser().resolve()
+    if out.parent == out:
+        raise InputError(f"--out {out} is the root of the file system")
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} exists and is not a directory")
     if out.is_dir() and any(out.iterdir()) and not force:
         raise InputError(f"--out {out} is not empty; pass --force to overwrite it")
+    ancestor = out.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"--out {out}: {ancestor} is a file, not a directory")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(f"--out {out}: {ancestor} is not writable")
+    return out
 
 
 class ResultsDir:
     """Context manager: ``with ResultsDir(out, force) as d: d.json("summary.json", obj)``."""
 
     def __init__(self, out: Path, force: bool = False):
-        self.out = Path(out)
-        check_out_dir(self.out, force)
+        self.out = check_out_dir(out, force)
         self.path: Path | None = None
+        self._made: list[Path] = []  # parent directories this writer created
 
     def __enter__(self) -> ResultsDir:
+        missing = [a for a in reversed(self.out.parents) if not a.exists()]
         self.out.parent.mkdir(parents=True, exist_ok=True)
+        self._made = missing
         self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
         umask = os.umask(0)
         os.umask(umask)
@@ -48,6 +62,9 @@ class ResultsDir:
         assert self.path is not None
         if exc_type is not None:
             shutil.rmtree(self.path, ignore_errors=True)
+            for made in reversed(self._made):  # leave the tree as it was
+                if made.is_dir() and not any(made.iterdir()):
+                    made.rmdir()
             return
         if self.out.exists():
             trash = self.out.with_name(f".{self.out.name}.old")

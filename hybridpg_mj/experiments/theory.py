@@ -362,7 +362,12 @@ def empirical_threshold(config: ThresholdConfig = ThresholdConfig(),
     K_best = np.where((opt0.cost < opt.cost)[:, None, None], opt0.K, opt.K)
     dist = by_ell(np.linalg.norm((K_best - k_lin).reshape(S, -1), axis=1))
 
-    consts = [assumption_constants(systems.A[k], systems.B[k], Q, R, systems.x0s[k])
+    # the region the trajectories visit: K_lin's closed loop on the nonlinear system at the
+    # largest ℓ of the grid (the widest of the family)
+    f_max = paper_synthetic_f(max(cfg.ells))
+    consts = [assumption_constants(systems.A[k], systems.B[k], Q, R, systems.x0s[k],
+                                   radius=visited_radius(systems.A[k], systems.B[k],
+                                                         k_lin[k], systems.x0s[k], f_max))
               for k in range(cfg.systems)]
     radius = max(c.radius for c in consts)
     g = paper_synthetic_f(1.0)
@@ -422,5 +427,4 @@ def threshold_summary(res: ThresholdResult) -> dict:
             "radius": q([c.radius for c in consts]),
             "delta_theorem": q([c.theorem.delta for c in consts]),
         },
-        "wall_time": res.wall_time,
     }
