@@ -1,6 +1,6 @@
 """Figure 3: the synthetic experiments (Section 4.1), hybrid vs model-free over ℓ, headless.
 
-    python runners/fig3_synthetic.py [--out results/synthetic] [--preset paper] [--quick]
+    python runners/fig3_synthetic.py [--out results/synthetic-PRESET] [--preset paper] [--quick]
                                      [--force] [--theory] [--rerun]
 
 Thin over ``hybridpg synthetic``.  ``--quick`` is 5 systems per ℓ and 60 iterations.
