@@ -70,6 +70,26 @@ def _horizon(text: str) -> int:
     return value
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be finite and > 0 seconds, got {text}")
+    return value
+
+
+def _tolerance(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1), got {text}")
+    return value
+
+
 def _threads(text: str) -> int:
     value = _positive_int(text)
     if value > MAX_THREADS:
@@ -101,15 +121,37 @@ def cmd_linearize(args: argparse.Namespace) -> int:
 
 
 def cmd_cost(args: argparse.Namespace) -> int:
-    from hybridpg_mj.rollout import evaluate
+    from hybridpg_mj.control import linearize
+    from hybridpg_mj.verdict import VerdictConfig, fixed_windows, judge, plant_local_model
 
     plant = _plant(args)
     K = parse_matrix(args.K, "--K", (plant.p, plant.n))
     x0 = parse_matrix(args.x0, "--x0", (plant.n,)) if args.x0 else np.array(PAPER_X0)
+    if not np.linalg.norm(x0) > 0:
+        raise InputError("--x0 must not be the equilibrium (all zeros)")
     Q, R = _weights(args, plant.n, plant.p)
-    res = evaluate(plant, K, x0, args.T, Q, R)
-    cost = float(res.costs[0])
-    out = {"cost": cost if res.stabilised[0] else None, "stabilised": bool(res.stabilised[0])}
+    horizon = args.T * plant.dt if args.T is not None else args.horizon
+    if args.T is not None and args.T * plant.dt > MAX_T * plant.dt:
+        raise InputError(f"--T must be <= {MAX_T}")
+    max_horizon = max(args.max_horizon, horizon)
+    if max_horizon / plant.dt > MAX_T:
+        raise InputError(f"--max-horizon {max_horizon:g} s is more than {MAX_T} steps of "
+                         f"{plant.dt:g} s")
+    verdict = VerdictConfig(horizon_s=horizon, max_horizon_s=max_horizon,
+                            chunk_s=min(horizon, max_horizon))
+    verdict.validate()
+    A, B = linearize(plant)
+    model = plant_local_model(plant, A, B, np.random.default_rng(np.random.SeedSequence(0)))
+    j = judge(plant, model, np.zeros(1, dtype=int), K[None], x0[None], Q, R, verdict)
+    fw = fixed_windows(plant, K[None], x0[None], Q, R, (horizon,))
+    stabilising = bool(j.stabilising[0])
+    out = {"cost": float(j.cost[0]) if stabilising else None, "stabilised": stabilising,
+           "outcome": str(j.outcome[0]), "spectral_radius": float(j.rho[0]),
+           "decided_s": float(j.decided_s[0]), "horizon_s": horizon,
+           "max_horizon_s": max_horizon,
+           "fixed_window": {"T_s": horizon, "tol": args.tol,
+                            "x_T_over_x_0": float(fw.ratio[0, 0]),
+                            "stabilised": bool(fw.stabilised(args.tol)[0, 0])}}
     print(dumps(out))
     return 0
 
@@ -133,7 +175,10 @@ def _add_plant(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from hybridpg_mj import __version__
+
     parser = _Parser(prog="hybridpg", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"hybridpg {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("linearize", help="(A, B) by finite differences, and the LQR gain")
@@ -147,7 +192,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plant(p)
     p.add_argument("--K", required=True, help="gain as a JSON nested list, shape (p, n)")
     p.add_argument("--x0", help=f"initial state as a JSON list (default {PAPER_X0})")
-    p.add_argument("--T", type=_horizon, default=2000, help=f"horizon in steps (<= {MAX_T})")
+    p.add_argument("--T", type=_horizon, default=None,
+                   help=f"horizon of the cost in steps (<= {MAX_T}); overrides --horizon")
+    p.add_argument("--horizon", type=_seconds, default=100.0,
+                   help="horizon of the cost in seconds (default 100)")
+    p.add_argument("--max-horizon", type=_seconds, default=400.0,
+                   help="cap in seconds of the verdict's automatic extension (default 400)")
+    p.add_argument("--tol", type=_tolerance, default=1e-3,
+                   help="tolerance of the fixed-window rule |x_T| <= tol |x_0| (in (0, 1))")
     p.add_argument("--q", help="diagonal of Q as a JSON list (default: ones)")
     p.add_argument("--r", help="diagonal of R as a JSON list (default: ones)")
     p.add_argument("--json", action="store_true", help="JSON output (the only format)")
@@ -173,10 +225,19 @@ def _experiment_commands():
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``hybridpg`` console script; returns the exit status."""
+    """Entry point of ``hybridpg`` (through :mod:`hybridpg_mj.__main__`); returns the exit
+    status.  Ctrl-C: one line, 130; SIGTERM: one line, 143; either way the results directory
+    being written is removed and the lock on ``--out`` released."""
+    from hybridpg_mj.experiments.results import release_out_locks
+    from hybridpg_mj.interrupts import Terminated, interrupt_status, sigterm_raises
+
     try:
-        args = build_parser().parse_args(argv)
-        return int(args.func(args) or 0)
+        with sigterm_raises():
+            try:
+                args = build_parser().parse_args(argv)
+                return int(args.func(args) or 0)
+            finally:  # a run that failed between its check of --out and its write
+                release_out_locks()
     except InputError as err:
         message = " ".join(str(err).split())
         print(f"hybridpg: error: {message}", file=sys.stderr)
@@ -184,6 +245,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("hybridpg: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("hybridpg: terminated", file=sys.stderr)
+        return 143
     except BrokenPipeError:  # the reader of our output went away (e.g. `| head`)
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
@@ -192,6 +256,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"hybridpg: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "),
               file=sys.stderr)
         return 2
+    except ImportError as err:  # a C extension's import cut short by Ctrl-C or SIGTERM
+        status = interrupt_status(err)
+        if status is None:
+            raise
+        print("hybridpg: interrupted" if status == 130 else "hybridpg: terminated",
+              file=sys.stderr)
+        return status
 
 
 if __name__ == "__main__":

@@ -1,23 +1,23 @@
-"""Batched closed-loop rollouts: the cost of ``u = -K x`` and whether it stabilises.
+"""Batched closed-loop rollouts: the cost of ``u = -K x`` over a finite horizon.
 
-This is the hot path.  ``evaluate`` runs ``b`` closed loops at once: the plant's
+This is the hot path.  :class:`ClosedLoop` holds ``b`` closed loops at once: the plant's
 simulator advances all of them (MuJoCo: in C, across threads), and the feedback, the
 cost and the divergence test are computed for the whole batch in numpy between steps.
+It can be advanced in chunks (the verdict in :mod:`hybridpg_mj.verdict` extends the
+horizon of the loops it has not decided yet) and only on chosen rows.
 
 The cost is Algorithm 2's ``Σ_{t=0}^{T} (x_tᵀ Q x_t + u_tᵀ R u_t)`` with ``u_t = -K x_t``:
 ``T + 1`` terms and ``T`` transitions (the samples a rollout costs).
 
-A gain is *stabilising* from ``x_0`` when all three hold:
+A loop has *diverged* when a state leaves ``|x_t,i| ≤ bound · max(1, ‖x_0‖_∞)`` or is not
+finite, or when the simulator faulted (MuJoCo resets a simulation whose accelerations
+blow up, which would otherwise turn a divergence into a finite cost).  A diverged system
+is parked at the origin and no longer stepped, so it cannot blow up the simulator.
 
-1. bounded: every ``|x_t,i| ≤ bound · max(1, ‖x_0‖_∞)`` and finite, for t ≤ T;
-2. the simulator never faulted (MuJoCo resets a simulation whose accelerations blow up,
-   which would otherwise turn a divergence into a finite cost);
-3. converged: ``‖x_T‖ ≤ converge_rtol · ‖x_0‖``.
-
-A gain that is not stabilising has cost ``+inf``.  A pendulum that falls and keeps
-swinging below the cart is bounded but fails (3).  ``truncated`` is the plain sum that
-Algorithm 2 observes (``+inf`` only where (1) or (2) failed): the search samples it,
-while ``costs`` is the cost of a gain judged as a controller.
+:func:`evaluate` is one finite-horizon rollout with the *fixed-window rule*
+:class:`Criterion` (``‖x_T‖ ≤ converge_rtol · ‖x_0‖``): the search samples its
+``truncated`` sum, and the sensitivity tables compare the verdict with this rule.
+Whether a gain is a controller is decided by :func:`hybridpg_mj.verdict.judge`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from hybridpg_mj.plants import Plant
 
 @dataclass(frozen=True)
 class Criterion:
-    """When a closed-loop rollout counts as stabilised (see the module docstring)."""
+    """The fixed-window rule: stabilised iff bounded and ``‖x_T‖ ≤ converge_rtol ‖x_0‖``."""
 
     converge_rtol: float = 1e-3
     """``‖x_T‖ ≤ converge_rtol · ‖x_0‖`` is required."""
@@ -95,6 +95,99 @@ def _quad_terms(W: np.ndarray):
     return terms
 
 
+class ClosedLoop:
+    """``b`` closed loops ``x_{t+1} = F(x_t, -K x_t)`` of one plant, advanced in chunks.
+
+    ``K: (b, p, n)`` (or ``(p, n)``), ``x0: (b, n)`` or ``(n,)``.  Everything per system is
+    elementwise (no BLAS, no reductions across a row), so a system's numbers do not depend
+    on the batch it is in: batched == one-by-one, exactly.
+    """
+
+    def __init__(self, plant: Plant, K: np.ndarray, x0: np.ndarray, Q: np.ndarray,
+                 R: np.ndarray, *, threads: int | None = None, bound: float = 1e4):
+        K, X0 = _batch_inputs(plant, K, x0)
+        self.b, self.n, self.p = K.shape[0], plant.n, plant.p
+        self.x0 = np.array(X0)
+        self.sim = plant.simulator(self.b, threads)
+        self.sim.set_state(X0)
+        self._bound = bound * np.maximum(1.0, np.abs(X0).max(axis=1))
+        self._q, self._r = _quad_terms(np.asarray(Q, float)), _quad_terms(np.asarray(R, float))
+        self._cols = [np.ascontiguousarray(K[:, :, j]) for j in range(self.n)]  # (b, p) each
+        self.x = np.array(X0)
+        """``(b, n)`` current state (zero for parked systems)."""
+        self.t = np.zeros(self.b, dtype=np.int64)
+        """``(b,)`` transitions simulated so far, per system."""
+        self.alive = np.ones(self.b, dtype=bool)
+        self._acc_x = np.zeros((self.b, self.n))  # Σ_t x_t ⊙ (Q x_t), summed over columns later
+        self._acc_u = np.zeros((self.b, self.p))
+
+    @property
+    def cost(self) -> np.ndarray:
+        """``(b,)`` the sum of the stage costs accumulated so far."""
+        return self._acc_x.sum(axis=1) + self._acc_u.sum(axis=1)
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """``(b,)`` left the bound, went non-finite, or the simulator faulted."""
+        return ~self.alive | self.sim.faulted()
+
+    def run(self, steps: int, rows: np.ndarray | None = None, *, accumulate: bool = True,
+            final_term: bool = True, trajectories: bool = False):
+        """Advance the systems ``rows`` (bool ``(b,)``, default all) by ``steps`` transitions.
+
+        With ``accumulate`` the stage costs of ``x_t, u_t`` before each transition are
+        added (and those of the last state if ``final_term``).  Returns ``(X, U)``,
+        ``(b, steps + 1, ·)`` trajectories of all rows, when ``trajectories``.
+        """
+        b, n, p = self.b, self.n, self.p
+        chosen = np.ones(b, dtype=bool) if rows is None else np.asarray(rows, dtype=bool)
+        alive, sim, cols, x = self.alive, self.sim, self._cols, self.x
+        live = np.flatnonzero(alive & chosen)
+        everyone = live.size == b
+        bound_min = self._bound[live].min() if live.size else np.inf
+        u = np.empty((b, p))
+        X_all = np.zeros((b, steps + 1, n)) if trajectories else None
+        U_all = np.zeros((b, steps + 1, p)) if trajectories else None
+        with np.errstate(over="ignore", invalid="ignore"):
+            for t in range(steps + 1):
+                np.multiply(cols[0], x[:, :1], out=u)
+                for j in range(1, n):
+                    u += cols[j] * x[:, j : j + 1]
+                np.negative(u, out=u)
+                if not everyone:
+                    u[~alive] = 0.0  # a diverged system is parked at the origin with u = 0
+                if accumulate and (t < steps or final_term):
+                    if everyone:
+                        self._q(x, self._acc_x)
+                        self._r(u, self._acc_u)
+                    else:
+                        acc_x, acc_u = self._acc_x[live], self._acc_u[live]
+                        self._q(x[live], acc_x)
+                        self._r(u[live], acc_u)
+                        self._acc_x[live], self._acc_u[live] = acc_x, acc_u
+                if trajectories:
+                    X_all[:, t], U_all[:, t] = x, u
+                if t == steps:
+                    break
+                if live.size == 0:  # nothing left to simulate
+                    if trajectories:
+                        X_all[:, t + 1 :], U_all[:, t + 1 :] = x[:, None], u[:, None]
+                    break
+                sim.step(u, None if everyone else live)
+                self.t[live] += 1
+                x = sim.state()
+                if not np.abs(x[live] if not everyone else x).max() <= bound_min:
+                    ok = np.abs(x).max(axis=1) <= self._bound  # False for NaN and a blow-up
+                    sim.park(np.flatnonzero(alive & ~ok))
+                    alive &= ok
+                    x[~alive] = 0.0
+                    live = np.flatnonzero(alive & chosen)
+                    everyone = live.size == b
+                    bound_min = self._bound[live].min() if live.size else np.inf
+        self.x = x
+        return (X_all, U_all) if trajectories else None
+
+
 def evaluate(
     plant: Plant,
     K: np.ndarray,
@@ -107,75 +200,28 @@ def evaluate(
     trajectories: bool = False,
     criterion: Criterion = Criterion(),
 ) -> RolloutResult:
-    """Closed-loop cost of ``b`` gains, ``K: (b, p, n)`` from ``x0: (b, n)`` or ``(n,)``.
+    """Closed-loop cost of ``b`` gains, ``K: (b, p, n)`` from ``x0: (b, n)`` or ``(n,)``,
+    judged by the fixed-window rule ``criterion``.
 
     Memory is ``O(b)`` unless ``trajectories`` is set, then ``O(b T)``.
     """
-    K, X0 = _batch_inputs(plant, K, x0)
-    b, n, p = K.shape[0], plant.n, plant.p
     if T < 1:
         raise ValueError(f"T must be >= 1, got {T}")
-    Q, R = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
-    sim = plant.simulator(b, threads)
-    sim.set_state(X0)
-    bound = criterion.bound * np.maximum(1.0, np.abs(X0).max(axis=1))
-    bound_min = bound.min()
-    q_terms, r_terms = _quad_terms(Q), _quad_terms(R)
-
-    # Everything per system is elementwise (no BLAS, no reductions across a row), so a
-    # system's numbers do not depend on the batch it is in: batched == one-by-one, exactly.
-    cols = [np.ascontiguousarray(K[:, :, j]) for j in range(n)]  # (b, p) each
-    x = np.array(X0)
-    u = np.empty((b, p))
-    acc_x = np.zeros((b, n))  # running Σ_t x_t ⊙ (Q x_t), summed over columns at the end
-    acc_u = np.zeros((b, p))
-    alive = np.ones(b, dtype=bool)
-    all_alive = True
-    live = np.arange(b)
-    X_all = np.empty((b, T + 1, n)) if trajectories else None
-    U_all = np.empty((b, T + 1, p)) if trajectories else None
+    loop = ClosedLoop(plant, K, x0, Q, R, threads=threads, bound=criterion.bound)
+    traj = loop.run(T, trajectories=trajectories)
     with np.errstate(over="ignore", invalid="ignore"):
-        for t in range(T + 1):
-            np.multiply(cols[0], x[:, :1], out=u)
-            for j in range(1, n):
-                u += cols[j] * x[:, j : j + 1]
-            np.negative(u, out=u)
-            if not all_alive:
-                u[~alive] = 0.0  # a diverged system is parked at the origin with u = 0
-            q_terms(x, acc_x)
-            r_terms(u, acc_u)
-            if trajectories:
-                X_all[:, t], U_all[:, t] = x, u
-            if t == T:
-                break
-            if all_alive:
-                sim.step(u)
-            elif live.size == 0:  # every system diverged: nothing left to simulate
-                if trajectories:
-                    X_all[:, t + 1 :], U_all[:, t + 1 :] = 0.0, 0.0
-                break
-            else:
-                sim.step(u, live)  # the parked systems stay at the origin
-            x = sim.state()
-            if not np.abs(x).max() <= bound_min:  # slow path only when something is off
-                ok = np.abs(x).max(axis=1) <= bound  # False for NaN as well as a blow-up
-                sim.park(np.flatnonzero(alive & ~ok))
-                alive &= ok
-                all_alive = bool(alive.all())
-                live = np.flatnonzero(alive)
-                x[~alive] = 0.0
-
-        cost = acc_x.sum(axis=1) + acc_u.sum(axis=1)
-        diverged = ~alive | sim.faulted()
-        x_norm = np.linalg.norm(x, axis=1)
-        converged = x_norm <= criterion.converge_rtol * np.linalg.norm(X0, axis=1)
+        cost = loop.cost
+        diverged = loop.diverged
+        converged = (np.linalg.norm(loop.x, axis=1)
+                     <= criterion.converge_rtol * np.linalg.norm(loop.x0, axis=1))
     stabilised = ~diverged & converged & np.isfinite(cost)
+    X, U = traj if trajectories else (None, None)
     return RolloutResult(
         costs=np.where(stabilised, cost, np.inf),
         stabilised=stabilised,
         truncated=np.where(diverged, np.inf, cost),
         diverged=diverged,
-        samples=b * T,
-        X=X_all,
-        U=U_all,
+        samples=loop.b * T,
+        X=X,
+        U=U,
     )

@@ -6,6 +6,7 @@ import pytest
 from hybridpg_mj.plants import SyntheticPlant
 from hybridpg_mj.search import Problem, SearchConfig, policy_search
 from hybridpg_mj.search import estimators as est
+from hybridpg_mj.verdict import VerdictConfig, plant_local_model
 
 
 def test_sphere_directions_have_radius_r_and_orthogonal_frames_are_orthogonal(rng):
@@ -63,14 +64,16 @@ def test_ars_guards_a_flat_patch():
 def _linear_problem(runs):
     A = np.array([[1.1, 0.2], [0.0, 0.9]])
     B = np.array([[1.0], [0.5]])
-    return Problem.shared(SyntheticPlant(A, B), np.eye(2), np.eye(1),
-                          np.array([[1.0, -1.0], [0.5, 1.0]]), runs)
+    plant = SyntheticPlant(A, B)
+    model = plant_local_model(plant, A, B, np.random.default_rng(0))
+    return Problem.shared(plant, np.eye(2), np.eye(1), np.array([[1.0, -1.0], [0.5, 1.0]]),
+                          runs, model, verdict=VerdictConfig(60.0, 240.0, 60.0))
 
 
 @pytest.mark.parametrize("estimator", ["two_point", "ars"])
 def test_search_descends_on_a_linear_plant_and_counts_samples(estimator):
     cfg = SearchConfig(estimator=estimator, step="normalized", eta=0.02, r=0.01, J=2, T=60,
-                       M=30, eval_T=60)
+                       M=30)
     prob = _linear_problem(3)
     K0 = np.tile(np.array([[[0.9, 0.6]]]), (3, 1, 1))
     res = policy_search(prob, K0, cfg, [np.random.default_rng(i) for i in range(3)])
@@ -82,8 +85,7 @@ def test_search_descends_on_a_linear_plant_and_counts_samples(estimator):
 
 
 def test_same_seed_same_result_and_runs_do_not_depend_on_batch_mates():
-    cfg = SearchConfig(estimator="two_point", step="fixed", eta=0.002, r=0.01, J=2, T=60, M=15,
-                       eval_T=60)
+    cfg = SearchConfig(estimator="two_point", step="fixed", eta=0.002, r=0.01, J=2, T=60, M=15)
     K0 = np.tile(np.array([[[0.9, 0.6]]]), (3, 1, 1))
     K0[2] *= 1.1
     a = policy_search(_linear_problem(3), K0, cfg, [np.random.default_rng(i) for i in range(3)])
@@ -95,7 +97,7 @@ def test_same_seed_same_result_and_runs_do_not_depend_on_batch_mates():
 
 
 def test_a_run_that_leaves_the_stabilising_set_fails_and_stops():
-    cfg = SearchConfig(estimator="one_point", eta=0.01, r=0.001, J=3, T=60, M=5, eval_T=60)
+    cfg = SearchConfig(estimator="one_point", eta=0.01, r=0.001, J=3, T=60, M=5)
     K0 = np.tile(np.array([[[0.9, 0.6]]]), (2, 1, 1))
     res = policy_search(_linear_problem(2), K0, cfg, [np.random.default_rng(i) for i in range(2)])
     # the paper's one-point step, (d/r²)·C·U·η ~ 1e2·C, throws K far out at once
@@ -106,8 +108,7 @@ def test_a_run_that_leaves_the_stabilising_set_fails_and_stops():
 
 def test_callback_sees_every_iteration():
     seen = []
-    cfg = SearchConfig(estimator="two_point", step="fixed", eta=0.002, r=0.01, J=1, T=60, M=4,
-                       eval_T=60)
+    cfg = SearchConfig(estimator="two_point", step="fixed", eta=0.002, r=0.01, J=1, T=60, M=4)
     K0 = np.array([[[0.9, 0.6]]])
     policy_search(_linear_problem(1), K0, cfg, [np.random.default_rng(0)], seen.append)
     assert [it.m for it in seen] == [0, 1, 2, 3, 4]

@@ -23,7 +23,7 @@ def systems():
 
 @pytest.fixture(scope="module")
 def quick():
-    search = dataclasses.replace(syn.default_search(), M=40)
+    search = dataclasses.replace(syn.default_search(), M=120)
     cfg = syn.SyntheticConfig(preset="default", search=search, runs=3, seed=7, ells=ELLS)
     return cfg, syn.run_synthetic(cfg)
 
@@ -75,13 +75,15 @@ def test_reference_optima_match_scipy_and_are_stationary(systems):
     sub = syn.Systems(systems.A[ids], systems.B[ids], systems.x0s[ids], systems.ell[ids],
                       systems.ell_index[ids], systems.repeat[ids])
     k_lin = syn.lqr_gains(sub)
-    opt = syn.reference_optima(sub.family(), sub.x0s, k_lin, 100)
-    assert np.all(opt.grad_norm < 1e-5)
+    verdict = syn.SyntheticConfig().verdict
+    model = syn.local_model(sub.family(), np.random.default_rng(0))
+    opt = syn.reference_optima(syn.system_problem(sub, model, verdict), k_lin)
+    assert np.all(opt.grad_norm < 1e-5) and np.all(opt.hessian_min > 0)
+    full = syn.system_problem(systems, syn.local_model(fam, np.random.default_rng(0)), verdict)
     for k, s in enumerate(ids):
         with np.errstate(invalid="ignore"):  # its FD of two infinite costs is NaN (-> 0)
             ref = reference_optimum(
-                lambda K, s=s: syn.exact_costs(fam, systems.x0s, np.full(len(K), s), K, 100),
-                k_lin[k])
+                lambda K, s=s: full.exact_cost(np.full(len(K), s), K), k_lin[k])
         assert opt.cost[k] <= ref.cost * (1 + 1e-9)
         np.testing.assert_allclose(opt.K[k], ref.K, atol=1e-4)
 
@@ -94,12 +96,20 @@ def test_quick_run_hybrid_at_least_as_good_and_deterministic(quick):
     s = syn.summary(res)
     assert s["ells"] == list(ELLS)
     for h, m in zip(s["methods"]["hybrid"], s["methods"]["model_free"], strict=True):
-        # at least as good, up to the tolerance within which runs count as converged
-        assert h["improvement_median"] >= m["improvement_median"] - cfg.converge_rtol
-        assert h["samples_median"] <= m["samples_median"]
         assert h["stabilised_rate"] >= m["stabilised_rate"]
-    # the hybrid starts at K_lin: its C(K_0) is C(K_lin); model-free starts at 0
+    # per system, where both runs converged (98 % of the available improvement), the
+    # hybrid is not below model-free by more than the 2 % tolerance of that convergence
     S = res.systems.size
+    sc = syn.samples_to_converge(res)
+    imp = syn.run_improvement(res)
+    both = np.isfinite(sc[:S]) & np.isfinite(sc[S:])
+    avail = syn.improvement(res.c_lin, res.c_ref)
+    assert both.sum() >= S // 3
+    slack = (1 - cfg.converge_fraction) * avail[both] + 1e-12
+    assert np.all(imp[:S][both] >= imp[S:][both] - slack)
+    # and it needs no more samples in the median over those systems
+    assert np.median(sc[:S][both]) <= np.median(sc[S:][both])
+    # the hybrid starts at K_lin: its C(K_0) is C(K_lin); model-free starts at 0
     np.testing.assert_array_equal(res.search.cost[:S, 0], res.c_lin)
     np.testing.assert_array_equal(res.search.K[S:, 0], 0.0)
     assert np.all(np.isfinite(res.c_ref))
@@ -129,13 +139,16 @@ def test_samples_to_converge_follows_its_definition(quick):
     sc = syn.samples_to_converge(res)
     sr = res.search
     for r in range(len(sc)):
-        limit = (1 + cfg.converge_rtol) * res.c_ref[res.run_system[r]]
-        within = sr.cost[r] <= limit
-        if np.isfinite(sc[r]):
+        s = res.run_system[r]
+        gap = res.c_lin[s] - res.c_ref[s]
+        reached = res.c_lin[s] - sr.cost[r] >= cfg.converge_fraction * gap
+        if not np.isfinite(res.c_lin[s]):
+            assert np.isnan(sc[r])
+        elif np.isfinite(sc[r]):
             m = int(np.flatnonzero(sr.samples[r] == sc[r])[0])
-            assert within[m:].all() and (m == 0 or not within[m - 1])
+            assert reached[m] and not reached[:m].any() and sr.stabilised[r]
         else:
-            assert not within[-1] or not sr.stabilised[r]
+            assert not reached.any() or not sr.stabilised[r]
 
 
 def test_improvement_conventions():

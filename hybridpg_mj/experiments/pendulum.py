@@ -3,10 +3,11 @@
 Both methods run Algorithm 1 with the same search settings on the same plant:
 
 * hybrid: ``K_0 = K_lin``, the LQR gain of the plant's finite-difference linearisation;
-* model-free: ``K_0`` drawn from the paper's box and redrawn until it stabilises the
-  nonlinear plant from ``x0``.  With ``u = -K x`` and ``x = [y, φ, ẏ, φ̇]`` the only
-  reading of the paper's box consistent with the sign pattern of ``K_lin`` is: the gains
-  on ``y`` and ``ẏ`` from ``[−15, 0]``, those on ``φ`` and ``φ̇`` from ``[0, 15]``.
+* model-free: ``K_0`` drawn from the paper's box and redrawn until the verdict on it is
+  ``converged`` (certified) on the nonlinear plant from ``x0``.  With ``u = -K x`` and
+  ``x = [y, φ, ẏ, φ̇]`` the only reading of the paper's box consistent with the sign
+  pattern of ``K_lin`` is: the gains on ``y`` and ``ẏ`` from ``[−15, 0]``, those on ``φ``
+  and ``φ̇`` from ``[0, 15]``.
 
 ``run_pendulum`` is pure (it reports progress through a callback); ``write_pendulum``
 writes the results directory.  ``K*`` is :func:`reference_optimum` on the exact cost.
@@ -23,11 +24,23 @@ import numpy as np
 
 from hybridpg_mj.control import identify_least_squares, linearize, lqr
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.outcomes import (
+    WINDOWS_S,
+    fixed_window_sensitivity,
+    hybrid_better_fraction,
+    outcome_counts,
+)
 from hybridpg_mj.experiments.results import check_run_settings, quantile
 from hybridpg_mj.plants import Plant, make_plant
-from hybridpg_mj.rollout import Criterion
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
 from hybridpg_mj.search.reference import Optimum, reference_optimum
+from hybridpg_mj.verdict import (
+    FixedWindows,
+    LocalModel,
+    VerdictConfig,
+    fixed_windows,
+    plant_local_model,
+)
 
 METHODS = ("hybrid", "model_free")
 PAPER_BOX = ((-15.0, 0.0), (0.0, 15.0), (-15.0, 0.0), (0.0, 15.0))
@@ -36,20 +49,20 @@ PAPER_BOX = ((-15.0, 0.0), (0.0, 15.0), (-15.0, 0.0), (0.0, 15.0))
 def paper_search() -> SearchConfig:
     """The paper's settings: one-point estimator, η = 0.01, r = 0.001, T = 2000, J = 3, M = 500."""
     return SearchConfig(estimator="one_point", step="fixed", eta=0.01, r=0.001, J=3, T=2000,
-                        M=500, eval_T=2000)
+                        M=500)
 
 
 def default_search() -> SearchConfig:
     """Our measured choice (README, "Presets"): two-point estimator on a random orthogonal
     frame (J = d = 4), heavy-ball momentum, a 0.1 trust region on each step, T = 600."""
     return SearchConfig(estimator="two_point", step="momentum", eta=1e-3, beta=0.9, r=0.01,
-                        J=4, orthogonal=True, T=600, M=120, max_step=0.1, eval_T=2000)
+                        J=4, orthogonal=True, T=600, M=120, max_step=0.1)
 
 
 def plain_search() -> SearchConfig:
     """Algorithm 1's plain fixed step with the default's estimator: the baseline step rule."""
     return SearchConfig(estimator="two_point", step="fixed", eta=2e-3, r=0.01, J=4,
-                        orthogonal=True, T=600, M=300, max_step=0.05, eval_T=2000)
+                        orthogonal=True, T=600, M=300, max_step=0.05)
 
 
 def budget_search() -> SearchConfig:
@@ -58,9 +71,22 @@ def budget_search() -> SearchConfig:
     return dataclasses.replace(default_search(), T=2000, M=187)
 
 
+def natural_search() -> SearchConfig:
+    """Model-informed (issue 12): the default's two-point frame (J = d = 4, T = 600) with the
+    linear model as control variate and the model's Gauss–Newton step (size 1/2)."""
+    return SearchConfig(estimator="model_cv", step="natural", eta=1e-3, r=0.01, J=4,
+                        orthogonal=True, T=600, M=30)
+
+
+def natural_finite_search() -> SearchConfig:
+    """``natural`` with the Gauss–Newton metric summed over the rollout horizon (t ≤ T)."""
+    return dataclasses.replace(natural_search(), gn_finite=True)
+
+
 PRESETS: dict[str, Callable[[], SearchConfig]] = {
     "paper": paper_search, "default": default_search, "plain": plain_search,
-    "budget": budget_search}
+    "budget": budget_search, "natural": natural_search,
+    "natural-finite": natural_finite_search}
 
 
 @dataclass(frozen=True)
@@ -95,12 +121,13 @@ class PendulumConfig:
     """Give up when this many candidates gave too few stabilising gains."""
     threads: int | None = None
     """Rollout threads (None: all cores)."""
-    criterion: Criterion = Criterion()
-    """When a rollout counts as stabilised."""
+    verdict: VerdictConfig = VerdictConfig()
+    """How a gain is judged; ``C(K)`` is the sum over ``verdict.horizon_s``."""
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
         check_run_settings(self.runs, self.seed, self.search)
+        self.verdict.validate()
         if self.linear_model not in ("fd", "lstsq"):
             raise InputError(f"linear_model must be 'fd' or 'lstsq', got {self.linear_model!r}")
         for lo, hi in self.box:
@@ -118,6 +145,8 @@ class PendulumResult:
     B: np.ndarray
     k_lin: np.ndarray
     c_lin: float
+    model: LocalModel
+    """The true plant's linearisation and remainder bound (the verdict's)."""
     optimum: Optimum
     init_accepted: int
     init_draws: int
@@ -132,16 +161,20 @@ def spawn_key(method: str, run: int) -> tuple[int, int, int]:
     return (1, METHODS.index(method), run)
 
 
+def remainder_generator(seed: int) -> np.random.Generator:
+    """The generator of the remainder measurement's directions, ``spawn_key (3,)``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(3,)))
+
+
 def run_generator(seed: int, method: str, run: int) -> np.random.Generator:
     """The generator of run ``run`` of ``method``: ``SeedSequence(seed, spawn_key)``."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=spawn_key(method, run)))
 
 
 def sample_box_gains(
-    problem: Problem, box, count: int, rng: np.random.Generator, T: int, batch: int,
-    max_draws: int
+    problem: Problem, box, count: int, rng: np.random.Generator, batch: int, max_draws: int
 ) -> tuple[np.ndarray, int, int]:
-    """``count`` gains ``(count, 1, n)`` from ``box`` that stabilise from the problem's x0.
+    """``count`` gains ``(count, 1, n)`` from ``box`` judged ``converged`` from the problem's x0.
 
     Candidates are drawn ``batch`` at a time; returns the first ``count`` accepted, the
     number drawn and the number accepted (acceptance rate = accepted / drawn).
@@ -154,7 +187,7 @@ def sample_box_gains(
             raise InputError(f"only {accepted} of {count} box gains stabilised in {draws} draws")
         K = rng.uniform(lo, hi, (batch, len(lo)))[:, None, :]
         draws += batch
-        ok = np.isfinite(problem.exact_cost(np.zeros(batch, dtype=int), K, T))
+        ok = problem.judge(np.zeros(batch, dtype=int), K).outcome == "converged"
         found.append(K[ok])
         accepted += int(ok.sum())
     return np.concatenate(found)[:count], draws, accepted
@@ -171,18 +204,22 @@ def run_pendulum(
         raise InputError(f"plant {config.plant} has n={plant.n}, p={plant.p}")
     Q, R = np.diag(config.q), np.diag(config.r)
     s = config.search
+    A_true, B_true = linearize(plant)  # the verdict always uses the true plant's
     if config.linear_model == "fd":
-        A, B = linearize(plant)
+        A, B = A_true, B_true
     else:
         sysid_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2,)))
         A, B = identify_least_squares(plant, sysid_rng)
     k_lin = lqr(A, B, Q, R).K
     runs = config.runs
-    problem = Problem.shared(plant, Q, R, np.array(config.x0), 2 * runs,
-                             threads=config.threads, criterion=config.criterion)
+    model = plant_local_model(plant, A_true, B_true, remainder_generator(config.seed),
+                              safety=config.verdict.safety)
+    problem = Problem.shared(plant, Q, R, np.array(config.x0), 2 * runs, model,
+                             threads=config.threads, verdict=config.verdict,
+                             linear_model=(A[None], B[None]))
 
     def exact(K: np.ndarray) -> np.ndarray:
-        return problem.exact_cost(np.zeros(len(K), dtype=int), K, s.eval_T)
+        return problem.exact_cost(np.zeros(len(K), dtype=int), K)
 
     c_lin = float(exact(k_lin[None])[0])
     if not np.isfinite(c_lin):
@@ -191,7 +228,7 @@ def run_pendulum(
     t_ref = time.perf_counter()
 
     init_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(0,)))
-    K_mf, draws, accepted = sample_box_gains(problem, config.box, runs, init_rng, s.eval_T,
+    K_mf, draws, accepted = sample_box_gains(problem, config.box, runs, init_rng,
                                              config.init_batch, config.max_init_draws)
     t_init = time.perf_counter()
 
@@ -201,7 +238,7 @@ def run_pendulum(
     t_end = time.perf_counter()
     return PendulumResult(
         config=config, plant=plant.describe(), A=A, B=B, k_lin=k_lin, c_lin=c_lin,
-        optimum=optimum, init_accepted=accepted, init_draws=draws,
+        model=model, optimum=optimum, init_accepted=accepted, init_draws=draws,
         methods=[METHODS[0]] * runs + [METHODS[1]] * runs, search=result,
         wall_time={"reference_s": t_ref - t_start, "init_s": t_init - t_ref,
                    "search_s": t_end - t_init, "total_s": t_end - t_start},
@@ -237,7 +274,6 @@ def run_records(res: PendulumResult) -> list[dict]:
     records = []
     for i, method in enumerate(res.methods):
         K_final = sr.K[i, -1]
-        rho = float(np.abs(np.linalg.eigvals(res.A - res.B @ K_final)).max())
         records.append({
             "method": method,
             "run": i,
@@ -248,13 +284,16 @@ def run_records(res: PendulumResult) -> list[dict]:
             "final_cost": sr.cost[i, -1],
             "improvement": imp[i],
             "stabilised": bool(sr.stabilised[i]),
+            "outcome": str(sr.outcome[i, -1]),
             "failed_at": int(sr.failed_at[i]),
             "failure": sr.failure[i],
             "samples": int(sr.samples[i, -1]),
             "eval_samples": int(sr.eval_samples[i]),
             "samples_to_98pct": s98[i],
-            "spectral_radius_lin": rho,
+            "spectral_radius_lin": float(sr.rho[i, -1]),
             "cost_curve": sr.cost[i],
+            "outcome_curve": [str(o) for o in sr.outcome[i]],
+            "rho_curve": sr.rho[i],
             "K_curve": sr.K[i].reshape(sr.K.shape[1], -1),
             "grad_norm_curve": sr.grad_norm[i],
         })
@@ -268,10 +307,14 @@ def summary(res: PendulumResult) -> dict:
     s98 = samples_to_fraction(res)
     methods = {}
     labels = np.array(res.methods)
+    fw = final_windows(res)
     for method in METHODS:
         sel = labels == method
         methods[method] = {
             "stabilised_rate": float(sr.stabilised[sel].mean()),
+            "certified_rate": float((sr.outcome[sel, -1] == "converged").mean()),
+            "outcomes": outcome_counts(sr.outcome[sel, -1]),
+            "fixed_window": fixed_window_sensitivity(fw, res.c_lin, sel),
             "improvement_median": quantile(imp[sel], 0.5),
             "improvement_p10": quantile(imp[sel], 0.1),
             "improvement_p90": quantile(imp[sel], 0.9),
@@ -292,7 +335,23 @@ def summary(res: PendulumResult) -> dict:
         "model_free_init_acceptance": res.init_accepted / res.init_draws,
         "model_free_init_draws": res.init_draws,
         "methods": methods,
+        "hybrid_better_fraction": hybrid_better_fraction(imp[labels == METHODS[0]],
+                                                         imp[labels == METHODS[1]]),
+        "verdict": dataclasses.asdict(cfg.verdict),
     }
+
+
+def final_windows(res: PendulumResult) -> FixedWindows:
+    """The fixed-window rule's numbers for every run's final gain (sensitivity table)."""
+    cfg = res.config
+    plant = make_plant(cfg.plant)
+    K = res.search.K[:, -1]
+    K = np.where(np.isfinite(K), K, 0.0)  # a non-finite gain is a failed run anyway
+    fw = fixed_windows(plant, K, np.array(cfg.x0), np.diag(cfg.q), np.diag(cfg.r), WINDOWS_S,
+                       bound=cfg.verdict.bound, threads=cfg.threads)
+    bad = ~np.all(np.isfinite(res.search.K[:, -1]), axis=(1, 2))
+    return FixedWindows(fw.horizons_s, np.where(bad, np.inf, fw.cost),
+                        np.where(bad[:, None], np.inf, fw.ratio))
 
 
 def config_record(res: PendulumResult) -> dict:

@@ -63,11 +63,23 @@ import numpy as np
 
 from hybridpg_mj.control import lqr
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.outcomes import (
+    WINDOWS_S,
+    fixed_window_sensitivity,
+    hybrid_better_fraction,
+    outcome_counts,
+)
 from hybridpg_mj.experiments.results import check_run_settings, quantile
 from hybridpg_mj.plants.analytic import SyntheticPlant, paper_synthetic_f
 from hybridpg_mj.plants.base import NumpyPlant
-from hybridpg_mj.rollout import Criterion, evaluate
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
+from hybridpg_mj.verdict import (
+    FixedWindows,
+    LocalModel,
+    VerdictConfig,
+    fixed_windows,
+    measure_remainder,
+)
 
 METHODS = ("hybrid", "model_free")
 N_STATE, N_INPUT = 2, 2
@@ -226,24 +238,42 @@ class Optima:
     cost: np.ndarray
     grad_norm: np.ndarray
     iterations: np.ndarray
+    hessian_min: np.ndarray
+    """``(S,)`` smallest eigenvalue of the last finite-difference Hessian (> 0: a minimum)."""
 
 
-def exact_costs(family: SyntheticFamily, x0s: np.ndarray, ids: np.ndarray, K: np.ndarray,
-                T: int, criterion: Criterion = Criterion()) -> np.ndarray:
-    """``C(K)`` of systems ``ids (b,)`` at gains ``K (b, p, n)``: the mean over each support
-    ``x0s (S, m, n)`` of the cost at horizon ``T`` (``inf`` if any start fails)."""
-    m, n = x0s.shape[1], x0s.shape[2]
-    rows = np.repeat(ids, m)
+def local_model(family: SyntheticFamily, rng: np.random.Generator,
+                safety: float = 4.0) -> LocalModel:
+    """The verdict's model of every system: the true linearisation ``(A + ℓ I, B)`` at the
+    origin (``f'(0) = ℓ I``) and the measured remainder bound."""
+    n = family.n
+    A_true = family.A + family.ell[:, None, None] * np.eye(n)
+
+    def step(ids: np.ndarray, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        return family.select(ids).transition(X, U)
+
+    return measure_remainder(step, A_true, family.B, rng, safety=safety)
+
+
+def system_problem(systems: Systems, model: LocalModel, verdict: VerdictConfig,
+                   run_system: np.ndarray | None = None) -> Problem:
+    """The runs ``run_system`` (default: one per system) over the systems, judged by
+    ``verdict``; ``problem.exact_cost(runs, K)`` is ``C(K)`` of the runs' systems."""
     Q, R = weights()
-    res = evaluate(family.select(rows), np.repeat(K, m, axis=0), x0s[ids].reshape(-1, n), T,
-                   Q, R, criterion=criterion)
-    return res.costs.reshape(-1, m).mean(axis=1)
+    ids = np.arange(systems.size) if run_system is None else run_system
+    return Problem(plant_for=systems.family().select, Q=Q, R=R, x0s=systems.x0s,
+                   systems=ids, model=model, verdict=verdict)
 
 
-def reference_optima(family: SyntheticFamily, x0s: np.ndarray, K0: np.ndarray, T: int,
-                     criterion: Criterion = Criterion(), h: float = 1e-4, gtol: float = 1e-7,
+def remainder_generator(seed: int) -> np.random.Generator:
+    """The generator of the remainder measurement's directions, ``spawn_key (3,)``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(3,)))
+
+
+def reference_optima(problem: Problem, K0: np.ndarray, h: float = 1e-4, gtol: float = 1e-7,
                      max_iter: int = 50) -> Optima:
-    """Damped Newton on every system's exact cost at horizon ``T``, all in one batch.
+    """Damped Newton on every system's exact cost ``problem.exact_cost``, all in one batch
+    (``problem`` has one run per system).
 
     Gradient and Hessian by central differences of step ``h`` (``1 + 2d²`` costs per
     system per iteration, ``d = p n``); the step solves ``(H + λ I) s = g`` with ``λ``
@@ -261,10 +291,11 @@ def reference_optima(family: SyntheticFamily, x0s: np.ndarray, K0: np.ndarray, T
     offs = np.array(offs)  # (P, d)
     P = len(offs)
     K = K0.reshape(S, d).copy()
-    cost = exact_costs(family, x0s, ids, K.reshape(S, p, n), T, criterion)
+    cost = problem.exact_cost(ids, K.reshape(S, p, n))
     lam = np.full(S, 1e-6)
     gnorm = np.full(S, np.inf)
     iters = np.zeros(S, dtype=int)
+    hmin = np.full(S, np.nan)
     active = np.isfinite(cost)
     with np.errstate(invalid="ignore", over="ignore"):
         for _ in range(max_iter):
@@ -272,8 +303,7 @@ def reference_optima(family: SyntheticFamily, x0s: np.ndarray, K0: np.ndarray, T
             if act.size == 0:
                 break
             pts = K[act, None] + offs[None]  # (a, P, d)
-            c = exact_costs(family, x0s, np.repeat(act, P), pts.reshape(-1, p, n), T,
-                            criterion).reshape(len(act), P)
+            c = problem.exact_cost(np.repeat(act, P), pts.reshape(-1, p, n)).reshape(len(act), P)
             c0 = c[:, 0]
             cp, cm = c[:, 1:2 * d + 1:2], c[:, 2:2 * d + 1:2]
             g = (cp - cm) / (2 * h)
@@ -304,7 +334,7 @@ def reference_optima(family: SyntheticFamily, x0s: np.ndarray, K0: np.ndarray, T
                 inv = 1.0 / (w + lam[act[todo], None])  # > 0: (H + λI)⁻¹ in H's eigenbasis
                 step = np.einsum("tij,tj,tkj,tk->ti", V, inv, V, g[todo])
                 newK = K[act[todo]] - step
-                newc = exact_costs(family, x0s, act[todo], newK.reshape(-1, p, n), T, criterion)
+                newc = problem.exact_cost(act[todo], newK.reshape(-1, p, n))
                 better = np.isfinite(newc) & (newc < cost[act[todo]])
                 acc = todo[better]
                 K[act[acc]], cost[act[acc]] = newK[better], newc[better]
@@ -313,7 +343,9 @@ def reference_optima(family: SyntheticFamily, x0s: np.ndarray, K0: np.ndarray, T
                 trial_done[acc] = True
             stuck = ~trial_done
             active[act[stuck]] = False  # no decrease found: at the optimum up to rounding
-    return Optima(K=K.reshape(S, p, n), cost=cost, grad_norm=gnorm, iterations=iters)
+            hmin[act] = np.linalg.eigvalsh(H)[:, 0]
+    return Optima(K=K.reshape(S, p, n), cost=cost, grad_norm=gnorm, iterations=iters,
+                  hessian_min=hmin)
 
 
 # ----------------------------------------------------------------------------- config
@@ -322,17 +354,17 @@ def reference_optima(family: SyntheticFamily, x0s: np.ndarray, K0: np.ndarray, T
 def paper_search() -> SearchConfig:
     """The paper's settings: one-point, η = 0.01, T = 50, r = 0.001, J = 10, M = 200.
 
-    ``eval_T = 100``: the closed loops of ``K_lin`` decay to ``1e-3 ‖x0‖`` well within it.
+    C(K) is the sum over the verdict's 100 steps (``dt = 1``).
     """
     return SearchConfig(estimator="one_point", step="fixed", eta=0.01, r=0.001, J=10, T=50,
-                        M=200, eval_T=100)
+                        M=200)
 
 
 def default_search() -> SearchConfig:
-    """Our measured choice (module docstring, "Presets"): two-point over a full orthogonal
-    frame (J = d = 4), heavy-ball momentum η = 5e-4, β = 0.9, steps clipped to 0.02."""
-    return SearchConfig(estimator="two_point", step="momentum", eta=5e-4, beta=0.9, r=0.001,
-                        J=4, orthogonal=True, T=50, M=200, max_step=0.02, eval_T=100)
+    """Our measured choice (README, "Figure 3"): two-point over a full orthogonal frame
+    (J = d = 4), heavy-ball momentum η = 1e-3, β = 0.9, steps clipped to 0.05, M = 200."""
+    return SearchConfig(estimator="two_point", step="momentum", eta=1e-3, beta=0.9, r=0.001,
+                        J=4, orthogonal=True, T=50, M=200, max_step=0.05)
 
 
 PRESETS: dict[str, Callable[[], SearchConfig]] = {"paper": paper_search, "default": default_search}
@@ -359,20 +391,23 @@ class SyntheticConfig:
     """The swept nonlinearity scales ℓ."""
     common_systems: bool = False
     """Reuse the same ``runs`` systems at every ℓ (the paper regenerates them per ℓ)."""
-    converge_rtol: float = 1e-3
-    """A run has converged once ``C(K_m) ≤ (1 + converge_rtol) C_ref`` until the end."""
+    converge_fraction: float = 0.98
+    """A run has converged when ``C(K_m)`` first reaches this fraction of the available
+    improvement ``C(K_lin) − C_ref`` of its system."""
     threads: int | None = None
     """Rollout threads (the numpy plant is single-threaded; kept for the CLI)."""
-    criterion: Criterion = Criterion()
-    """When a rollout counts as stabilised."""
+    verdict: VerdictConfig = VerdictConfig(horizon_s=100.0, max_horizon_s=400.0, chunk_s=100.0)
+    """How a gain is judged (``dt = 1``: seconds are steps); C(K) sums over ``horizon_s``."""
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
         check_run_settings(self.runs, self.seed, self.search)
         if len(self.ells) < 1 or not all(np.isfinite(e) and e >= 0 for e in self.ells):
             raise InputError(f"ells must be finite and >= 0, got {list(self.ells)}")
-        if not self.converge_rtol > 0:
-            raise InputError(f"converge_rtol must be > 0, got {self.converge_rtol}")
+        if not 0 < self.converge_fraction <= 1:
+            raise InputError(f"converge_fraction must be in (0, 1], got "
+                             f"{self.converge_fraction}")
+        self.verdict.validate()
         if self.search.estimator != "one_point" and self.search.orthogonal \
                 and self.search.J > N_STATE * N_INPUT:
             raise InputError(f"orthogonal directions need J <= {N_STATE * N_INPUT}")
@@ -424,16 +459,15 @@ def run_synthetic(
     S = systems.size
     ids = np.arange(S)
     k_lin = lqr_gains(systems)
-    c_lin = exact_costs(family, systems.x0s, ids, k_lin, s.eval_T, config.criterion)
-    opt = reference_optima(family, systems.x0s, k_lin, s.eval_T, config.criterion)
-    opt0 = reference_optima(family, systems.x0s, np.zeros_like(k_lin), s.eval_T,
-                            config.criterion)
+    model = local_model(family, remainder_generator(config.seed), config.verdict.safety)
+    per_system = system_problem(systems, model, config.verdict)
+    c_lin = per_system.exact_cost(ids, k_lin)
+    opt = reference_optima(per_system, k_lin)
+    opt0 = reference_optima(per_system, np.zeros_like(k_lin))
     t_ref = time.perf_counter()
 
-    Q, R = weights()
     run_system = np.concatenate([ids, ids])
-    problem = Problem(plant_for=family.select, Q=Q, R=R, x0s=systems.x0s, systems=run_system,
-                      threads=config.threads, criterion=config.criterion)
+    problem = system_problem(systems, model, config.verdict, run_system)
     K0 = np.concatenate([k_lin, np.zeros_like(k_lin)])
     rngs = [run_generator(config.seed, mi, int(systems.ell_index[i]), int(systems.repeat[i]))
             for mi in range(len(METHODS)) for i in range(S)]
@@ -471,23 +505,28 @@ def run_improvement(res: SyntheticResult) -> np.ndarray:
     return improvement(res.c_lin[res.run_system], res.search.cost[:, -1])
 
 
-def samples_to_converge(res: SyntheticResult, rtol: float | None = None) -> np.ndarray:
-    """``(runs,)`` samples used when ``C(K_m) ≤ (1 + rtol) C_ref`` began to hold for good.
+def samples_to_converge(res: SyntheticResult, fraction: float | None = None) -> np.ndarray:
+    """``(runs,)`` samples used when ``C(K_m)`` first reaches ``fraction`` of the available
+    improvement ``C(K_lin) − C_ref`` of the run's system.
 
-    ``inf`` for a failed run and for one whose final cost is not within the tolerance."""
-    rtol = res.config.converge_rtol if rtol is None else rtol
+    ``inf`` for a failed run and for one that never does; ``nan`` where ``C(K_lin)`` is
+    infinite (LQR does not stabilise the system: no target is defined)."""
+    fraction = res.config.converge_fraction if fraction is None else fraction
     sr = res.search
-    within = sr.cost <= (1.0 + rtol) * res.c_ref[res.run_system][:, None]  # (runs, M+1)
-    # the first m from which `within` holds until M: after the last False
-    tail_ok = np.flip(np.logical_and.accumulate(np.flip(within, axis=1), axis=1), axis=1)
-    out = np.full(len(within), np.inf)
-    ok = tail_ok[:, -1] & sr.stabilised
-    first = np.argmax(tail_ok, axis=1)
-    out[ok] = sr.samples[ok, first[ok]]
+    c_lin, c_ref = res.c_lin[res.run_system], res.c_ref[res.run_system]
+    with np.errstate(invalid="ignore"):
+        target = c_lin - fraction * (c_lin - c_ref)
+    reached = sr.cost <= target[:, None]  # (runs, M+1)
+    out = np.full(len(reached), np.inf)
+    ok = reached.any(axis=1) & sr.stabilised
+    out[ok] = sr.samples[ok, np.argmax(reached[ok], axis=1)]
+    out[~np.isfinite(c_lin)] = np.nan
     return out
 
 
 def _band(values: np.ndarray) -> tuple[float, float, float]:
+    values = np.asarray(values, dtype=float)
+    values = values[~np.isnan(values)]  # nan: undefined for this system (not a failure)
     return quantile(values, 0.5), quantile(values, 0.25), quantile(values, 0.75)
 
 
@@ -519,11 +558,15 @@ def summary(res: SyntheticResult) -> dict:
                 "improvement_median": im, "improvement_p25": ilo, "improvement_p75": ihi,
                 "samples_median": sm, "samples_p25": slo, "samples_p75": shi,
                 "stabilised_rate": float(sr.stabilised[sel].mean()),
+                "certified_rate": float((sr.outcome[sel, -1] == "converged").mean()),
                 "converged_rate": float(np.isfinite(sc[sel]).mean()),
+                "not_converged_rate": float(np.isinf(sc[sel]).mean()),
+                "outcomes": outcome_counts(sr.outcome[sel, -1]),
                 "runs": int(sel.sum()),
             })
         methods[method] = rows
     distinct = _distinct_optima(res)
+    fw = final_windows(res)
     c_zero = res.search.cost[labels == "model_free", 0]  # C(0) in system order
     with np.errstate(invalid="ignore"):
         avail = improvement(res.c_lin, res.c_ref)
@@ -543,12 +586,39 @@ def summary(res: SyntheticResult) -> dict:
         "preset": cfg.preset,
         "seed": cfg.seed,
         "runs": cfg.runs,
-        "converge_rtol": cfg.converge_rtol,
+        "converge_rtol": None,
+        "converge_fraction": cfg.converge_fraction,
         "sample_budget": int(cfg.search.M * cfg.search.rollouts_per_iteration * cfg.search.T),
         "ells": list(cfg.ells),
         "methods": methods,
         "systems": systems,
+        "fixed_window": {m: fixed_window_sensitivity(fw, res.c_lin[res.run_system],
+                                                     labels == m) for m in METHODS},
+        "hybrid_better_fraction": [
+            hybrid_better_fraction(imp[(labels == METHODS[0]) & (run_ell == i)],
+                                   imp[(labels == METHODS[1]) & (run_ell == i)])
+            for i in range(len(cfg.ells))],
+        "hybrid_not_below_model_free_same_system": float(np.mean(
+            imp[labels == METHODS[0]] >= imp[labels == METHODS[1]])),
+        "verdict": dataclasses.asdict(cfg.verdict),
     }
+
+
+def final_windows(res: SyntheticResult) -> FixedWindows:
+    """The fixed-window rule's numbers for every run's final gain over its system's whole
+    support (the worst ratio of the support's states, the mean cost)."""
+    sy, sr = res.systems, res.search
+    m, n = sy.x0s.shape[1], sy.x0s.shape[2]
+    rows = np.repeat(res.run_system, m)
+    K = np.where(np.isfinite(sr.K[:, -1]), sr.K[:, -1], 0.0)
+    Q, R = weights()
+    fw = fixed_windows(sy.family().select(rows), np.repeat(K, m, axis=0),
+                       sy.x0s[res.run_system].reshape(-1, n), Q, R, WINDOWS_S,
+                       bound=res.config.verdict.bound)
+    bad = ~np.all(np.isfinite(sr.K[:, -1]), axis=(1, 2))
+    cost = np.where(bad, np.inf, fw.cost.reshape(-1, m).mean(axis=1))
+    ratio = fw.ratio.reshape(-1, m, len(WINDOWS_S)).max(axis=1)
+    return FixedWindows(fw.horizons_s, cost, np.where(bad[:, None], np.inf, ratio))
 
 
 def run_records(res: SyntheticResult) -> list[dict]:
@@ -580,11 +650,14 @@ def run_records(res: SyntheticResult) -> list[dict]:
             "final_cost": sr.cost[r, -1],
             "improvement": imp[r],
             "stabilised": bool(sr.stabilised[r]),
+            "outcome": str(sr.outcome[r, -1]),
             "failed_at": int(sr.failed_at[r]),
             "failure": sr.failure[r],
             "samples": int(sr.samples[r, -1]),
             "samples_to_converge": sc[r],
+            "spectral_radius_lin": float(sr.rho[r, -1]),
             "cost_curve": sr.cost[r],
+            "outcome_curve": [str(o) for o in sr.outcome[r]],
         })
     return records
 
@@ -605,7 +678,8 @@ def config_record(res: SyntheticResult) -> dict:
                       "f": "ell * x / (1 - 0.9 sin x), elementwise",
                       "draw_order": "A, B, x0s from SeedSequence(seed, (0, ell_index, repeat))"},
         "plant_description": res.systems.family().describe(),
-        "reference": "damped Newton on the exact cost at eval_T, from K_lin and from 0; "
+        "reference": "damped Newton on the exact cost over verdict.horizon_s, from K_lin "
+                     "and from 0; "
                      "c_ref = min(both, every C(K_m) of both runs)",
         "versions": {"hybridpg_mj": hybridpg_mj.__version__, "numpy": np.__version__,
                      "scipy": scipy.__version__},
@@ -694,7 +768,8 @@ def write_figures(res: SyntheticResult, dir_path: Path) -> list[Path]:
     ax.set_ylim(0, top * 1.05)
     ax.set_yticks([0] + [10.0**k for k in range(3, int(np.log10(top)) + 1)])
     ax.set_xlabel("ℓ")
-    ax.set_ylabel(f"samples until within {s['converge_rtol']:g} of C_ref  (∞ at the top)")
+    ax.set_ylabel(f"samples to {100 * s['converge_fraction']:g} % of C_lin − C_ref  "
+                  "(∞ at the top)")
     ax.set_title("sample complexity: median and 25–75 % band")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -727,7 +802,7 @@ def summary_table(s: dict) -> str:
         return "    inf" if x is None or not np.isfinite(x) else f"{x:7.0f}"
 
     lines = [f"synthetic, preset {s['preset']}, {s['runs']} systems per ell, seed {s['seed']}, "
-             f"converged = within {s['converge_rtol']:g} of C_ref",
+             f"converged = {100 * s['converge_fraction']:g} % of C_lin - C_ref reached",
              f"{'ell':>7} {'avail':>7} | " + " | ".join(
                  f"{m:^37}" for m in METHODS),
              f"{'':>7} {'':>7} | " + " | ".join(

@@ -45,8 +45,8 @@ from hybridpg_mj.control import lqr
 from hybridpg_mj.experiments import synthetic as syn
 from hybridpg_mj.experiments.results import quantile
 from hybridpg_mj.plants.analytic import paper_synthetic_f
-from hybridpg_mj.rollout import Criterion
-from hybridpg_mj.search import Problem, SearchConfig, policy_search
+from hybridpg_mj.search import SearchConfig, policy_search
+from hybridpg_mj.verdict import VerdictConfig
 
 
 def spectral_norm(M: np.ndarray) -> float:
@@ -278,7 +278,7 @@ class ThresholdConfig:
     """Success: stabilised and ``C(K_M) ≤ (1 + tol) C_ref``."""
     required: float = 0.95
     """Fraction of systems that must succeed at an ℓ."""
-    criterion: Criterion = Criterion()
+    verdict: VerdictConfig = VerdictConfig()
 
 
 @dataclass(frozen=True)
@@ -337,13 +337,12 @@ def empirical_threshold(config: ThresholdConfig = ThresholdConfig(),
     S = systems.size
     ids = np.arange(S)
     k_lin = syn.lqr_gains(systems)
-    c_lin = syn.exact_costs(family, systems.x0s, ids, k_lin, s.eval_T, cfg.criterion)
-    opt = syn.reference_optima(family, systems.x0s, k_lin, s.eval_T, cfg.criterion)
-    opt0 = syn.reference_optima(family, systems.x0s, np.zeros_like(k_lin), s.eval_T,
-                                cfg.criterion)
+    model = syn.local_model(family, syn.remainder_generator(cfg.seed), cfg.verdict.safety)
+    problem = syn.system_problem(systems, model, cfg.verdict)
+    c_lin = problem.exact_cost(ids, k_lin)
+    opt = syn.reference_optima(problem, k_lin)
+    opt0 = syn.reference_optima(problem, np.zeros_like(k_lin))
     Q, R = syn.weights()
-    problem = Problem(plant_for=family.select, Q=Q, R=R, x0s=systems.x0s, systems=ids,
-                      criterion=cfg.criterion)
     rngs = [syn.run_generator(cfg.seed, 0, int(systems.ell_index[i]), int(systems.repeat[i]))
             for i in ids]
     res = policy_search(problem, k_lin, s, rngs, progress)

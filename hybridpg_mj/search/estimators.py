@@ -7,10 +7,15 @@ sampled costs, and return ``ĝ: (p, n)``.  Non-finite costs give a non-finite es
 * two-point (antithetic): ``ĝ = (1/J) Σ_j (d / (2 r²)) (Ĉ_j⁺ − Ĉ_j⁻) U_j``;
 * ARS (Mania et al. 2018, V1-t): the ``top`` directions with the smallest
   ``min(Ĉ⁺, Ĉ⁻)``, ``ĝ = 1 / (top σ) Σ (Ĉ⁺ − Ĉ⁻) U_j / r``, σ the std of those ``2 top``
-  costs (σ = 0 is replaced by 1, so a flat patch gives a zero step, not a NaN).
+  costs (σ = 0 is replaced by 1, so a flat patch gives a zero step, not a NaN);
+* model control variate (``model_cv``, ``model_cv_one_point``): the model's exact
+  gradient plus the two- or one-point estimate of the gradient of the plant−model cost
+  difference (:mod:`hybridpg_mj.search.model_informed`).
 
 The one- and two-point estimators are unbiased for the gradient of the smoothed cost
-``C_r(K) = E_{V ~ Ball(r)} C(K + V)`` (Flaxman et al. 2005; the paper's Lemma 6).
+``C_r(K) = E_{V ~ Ball(r)} C(K + V)`` (Flaxman et al. 2005; the paper's Lemma 6); so are
+the control-variate ones when the model's cost is quadratic in ``K`` (in general they are
+biased by the model's ``∇C − ∇C_r = O(r²)``).
 """
 
 from __future__ import annotations
@@ -61,3 +66,22 @@ def ars(U: np.ndarray, plus: np.ndarray, minus: np.ndarray, r: float, top: int) 
         if sigma == 0.0:
             sigma = 1.0
         return np.tensordot(plus[order] - minus[order], U[order], axes=1) / (top * sigma * r)
+
+
+def model_cv(U: np.ndarray, plus: np.ndarray, minus: np.ndarray, model_plus: np.ndarray,
+             model_minus: np.ndarray, model_grad: np.ndarray, r: float) -> np.ndarray:
+    """Two-point with the model as control variate: ``∇C_model(K)`` plus the two-point
+    estimate of the gradient of (plant − model) cost, from the same ``U`` and ``x0``.
+
+    ``model_plus``, ``model_minus``: ``(J,)`` the model's costs of ``K ± U_j``;
+    ``model_grad``: ``(p, n)`` the model's exact gradient at ``K``."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return model_grad + two_point(U, plus - model_plus, minus - model_minus, r)
+
+
+def model_cv_one_point(U: np.ndarray, costs: np.ndarray, model_costs: np.ndarray,
+                       model_grad: np.ndarray, r: float) -> np.ndarray:
+    """One-point with the model as control variate: ``∇C_model(K)`` plus Algorithm 2's
+    estimate on the differences ``Ĉ_j − C_model(K + U_j)`` (same ``U_j``, same ``x0_j``)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return model_grad + one_point(U, costs - model_costs, r)

@@ -9,13 +9,15 @@ perturbed gains form one batch for the engine.  Run ``i`` draws all its randomne
 ``rngs[i]`` alone, so its result does not depend on which other runs share the batch.
 
 Sample accounting: a sample is one state transition received from the plant.  Every
-rollout the search makes counts (``T`` samples each).  The cost curve ``C(K_m)`` is
-measured by separate evaluation rollouts at ``eval_T``, which are not counted.
+rollout the search makes counts (``T`` samples each).  The cost curve ``C(K_m)`` and the
+verdict on every iterate come from separate evaluation rollouts (``problem.judge``),
+which are not counted.
 
 The sampled cost ``Ĉ_j`` is Algorithm 2's plain sum over ``t = 0..T`` (finite for any
 rollout that stayed bounded).  A run *fails* at the first iteration whose gain ``K_m``
-is not stabilising at ``eval_T``, or whose gradient estimate is not finite (a perturbed
-rollout diverged); it then stops.
+truly fails as a controller (verdict ``unstable``, ``fell`` or ``diverged``), or whose
+gradient estimate is not finite (a perturbed rollout diverged); it then stops.  A
+``slow`` iterate is a controller with a long transient: the search goes on.
 """
 
 from __future__ import annotations
@@ -25,11 +27,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridpg_mj.search import estimators
+from hybridpg_mj.search import estimators, model_informed
 from hybridpg_mj.search.problem import Problem
 
-ESTIMATORS = ("one_point", "two_point", "ars")
-STEP_RULES = ("fixed", "normalized", "momentum", "adam")
+ESTIMATORS = ("one_point", "two_point", "ars", "model_cv", "model_cv_one_point")
+STEP_RULES = ("fixed", "normalized", "momentum", "adam", "natural")
+ONE_POINT = ("one_point", "model_cv_one_point")
+"""Estimators that roll out ``K + U_j`` only (``J`` rollouts per iteration, not ``2 J``)."""
 
 
 @dataclass(frozen=True)
@@ -37,12 +41,16 @@ class SearchConfig:
     """Hyperparameters of the policy search (Algorithms 1 and 2 and their variants)."""
 
     estimator: str = "two_point"
-    """Gradient estimator: "one_point" (Algorithm 2), "two_point" or "ars"."""
+    """Gradient estimator: "one_point" (Algorithm 2), "two_point", "ars", or the linear
+    model as control variate, "model_cv" (two-point) or "model_cv_one_point"."""
     step: str = "fixed"
     """Step rule: "fixed" (K -= eta g), "normalized" (K -= eta g / |g|_F), "momentum"
-    (heavy ball: v = beta v + g, K -= eta v) or "adam"."""
+    (heavy ball: v = beta v + g, K -= eta v), "adam", or "natural" (the model's
+    Gauss–Newton metric: K -= gn_step (R + BᵀP_K B)⁻¹ g Σ_K⁻¹; the fixed step where the
+    model's closed loop at K is unstable)."""
     eta: float = 0.01
-    """Step size (fixed), step length (normalized) or learning rate (adam)."""
+    """Step size (fixed, and natural's fall-back), step length (normalized) or learning
+    rate (adam)."""
     r: float = 0.001
     """Smoothing radius: Frobenius norm of each direction U_j."""
     J: int = 3
@@ -61,8 +69,11 @@ class SearchConfig:
     """Momentum: decay of the heavy-ball velocity."""
     adam_betas: tuple[float, float] = (0.9, 0.999)
     """Adam's moment decay rates."""
-    eval_T: int = 2000
-    """Horizon of the (uncounted) evaluation rollouts of C(K_m)."""
+    gn_step: float = 0.5
+    """Natural: the Gauss–Newton step size (1/2 is policy iteration on the model)."""
+    gn_finite: bool = False
+    """Natural: the metric from the model's sums over the rollout horizon ``t = 0..T``
+    (the truncated cost's), not the infinite-horizon Lyapunov solutions."""
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad field."""
@@ -70,10 +81,10 @@ class SearchConfig:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
         if self.step not in STEP_RULES:
             raise ValueError(f"step must be one of {STEP_RULES}, got {self.step!r}")
-        for name in ("eta", "r", "max_step"):
+        for name in ("eta", "r", "max_step", "gn_step"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("J", "T", "M", "eval_T"):
+        for name in ("J", "T", "M"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.top < 0 or self.top > self.J:
@@ -81,7 +92,7 @@ class SearchConfig:
 
     @property
     def rollouts_per_iteration(self) -> int:
-        return self.J if self.estimator == "one_point" else 2 * self.J
+        return self.J if self.estimator in ONE_POINT else 2 * self.J
 
 
 @dataclass(frozen=True)
@@ -92,13 +103,15 @@ class Iteration:
     K: np.ndarray
     """``(runs, p, n)`` gains K_m (the last gain for failed runs)."""
     cost: np.ndarray
-    """``(runs,)`` C(K_m) at eval_T (inf once failed)."""
+    """``(runs,)`` C(K_m) over the verdict's horizon (inf once failed)."""
     grad_norm: np.ndarray
     """``(runs,)`` Frobenius norm of the estimate that produced K_m (nan at m = 0)."""
     samples: np.ndarray
     """``(runs,)`` samples used so far."""
     active: np.ndarray
     """``(runs,)`` runs that have not failed."""
+    outcome: np.ndarray
+    """``(runs,)`` verdict on K_m (the failing verdict for failed runs)."""
 
 
 @dataclass(frozen=True)
@@ -108,7 +121,11 @@ class SearchResult:
     K: np.ndarray
     """``(runs, M + 1, p, n)`` gain iterates (held at the last gain after a failure)."""
     cost: np.ndarray
-    """``(runs, M + 1)`` C(K_m) by evaluation rollouts at eval_T (inf after a failure)."""
+    """``(runs, M + 1)`` C(K_m) by evaluation rollouts (inf from a failure on)."""
+    outcome: np.ndarray
+    """``(runs, M + 1)`` str verdict on K_m (held at the failing verdict after a failure)."""
+    rho: np.ndarray
+    """``(runs, M + 1)`` spectral radius of the linearised closed loop ρ(A − B K_m)."""
     grad_norm: np.ndarray
     """``(runs, M + 1)`` |ĝ|_F of the step into K_m (nan at m = 0 and after a failure)."""
     samples: np.ndarray
@@ -126,7 +143,13 @@ class SearchResult:
 
     @property
     def stabilised(self) -> np.ndarray:
+        """``(runs,)`` the run never failed: its final gain is ``converged`` or ``slow``."""
         return self.failed_at < 0
+
+    @property
+    def outcome_final(self) -> np.ndarray:
+        """``(runs,)`` the verdict on each run's last gain."""
+        return self.outcome[:, -1]
 
 
 def policy_search(
@@ -151,26 +174,32 @@ def policy_search(
     cost = np.full((runs, M + 1), np.inf)
     gnorm = np.full((runs, M + 1), np.nan)
     samples = np.zeros((runs, M + 1), dtype=np.int64)
-    eval_samples = np.full(runs, c.eval_T * len(problem.x0s[0]), dtype=np.int64)
+    outcome = np.full((runs, M + 1), "diverged", dtype="<U9")
+    rho = np.full((runs, M + 1), np.nan)
     failed_at = np.full(runs, -1)
     failure = [""] * runs
     m1 = np.zeros((runs, p, n))  # momentum / Adam moments
     m2 = np.zeros((runs, p, n))
+    if c.estimator.startswith("model_cv") or c.step == "natural":
+        A_mod, B_mod, Sigma0 = model_informed.problem_models(problem)
+        Q, R = problem.Q, problem.R
 
     K = K0.copy()
     K_hist[:, 0] = K
-    cost[:, 0] = problem.exact_cost(ids, K, c.eval_T)
-    for i in np.flatnonzero(~np.isfinite(cost[:, 0])):
-        failed_at[i], failure[i] = 0, "K_0 is not stabilising"
+    verdict = problem.judge(ids, K)
+    cost[:, 0], outcome[:, 0], rho[:, 0] = verdict.cost, verdict.outcome, verdict.rho
+    eval_samples = verdict.samples.astype(np.int64)
+    for i in np.flatnonzero(verdict.failed):
+        failed_at[i], failure[i] = 0, f"K_0 {verdict.outcome[i]}"
     active = failed_at < 0
-    _report(callback, 0, K, cost[:, 0], gnorm[:, 0], samples[:, 0], active)
+    _report(callback, 0, K, cost[:, 0], gnorm[:, 0], samples[:, 0], active, outcome[:, 0])
 
     for m in range(1, M + 1):
         act = np.flatnonzero(active)
         # 1. directions and initial states, from each run's own generator
         U = np.stack([estimators.sphere_directions(rngs[i], J, (p, n), r, c.orthogonal)
                       for i in act]) if len(act) else np.zeros((0, J, p, n))
-        if c.estimator == "one_point":
+        if c.estimator in ONE_POINT:
             cand = K[act, None] + U  # (a, J, p, n)
             x0 = np.stack([problem.sample_x0(i, rngs[i], J) for i in act]) if len(act) else None
         else:
@@ -189,15 +218,35 @@ def policy_search(
                 g = estimators.one_point(U[a], C_hat[a], r)
             elif c.estimator == "two_point":
                 g = estimators.two_point(U[a], C_hat[a, :J], C_hat[a, J:], r)
-            else:
+            elif c.estimator == "ars":
                 g = estimators.ars(U[a], C_hat[a, :J], C_hat[a, J:], r, top)
+            else:  # the model as control variate: same directions, same x0
+                s_ = problem.systems[i]
+                A_i, B_i = A_mod[s_], B_mod[s_]
+                model_C = model_informed.finite_cost(A_i, B_i, Q, R, cand[a], x0[a], c.T)
+                model_g = model_informed.finite_gradient(A_i, B_i, Q, R, K[i], Sigma0[s_],
+                                                         c.T)
+                if c.estimator == "model_cv":
+                    g = estimators.model_cv(U[a], C_hat[a, :J], C_hat[a, J:], model_C[:J],
+                                            model_C[J:], model_g, r)
+                else:
+                    g = estimators.model_cv_one_point(U[a], C_hat[a], model_C, model_g, r)
             samples[i, m] = samples[i, m - 1] + per * c.T
             gn = float(np.linalg.norm(g))
             gnorm[i, m] = gn
             if not np.isfinite(gn):
                 failed_at[i], failure[i] = m, "a perturbed rollout diverged"
+                outcome[i, m] = "diverged"
                 continue
-            if c.step == "fixed":
+            natural = None
+            if c.step == "natural":
+                s_ = problem.systems[i]
+                natural = model_informed.natural_step(A_mod[s_], B_mod[s_], Q, R, K[i], g,
+                                                      Sigma0[s_], c.gn_step,
+                                                      c.T if c.gn_finite else None)
+            if natural is not None:
+                delta = natural
+            elif c.step in ("fixed", "natural"):  # natural: the model is unstable at K
                 delta = c.eta * g
             elif c.step == "normalized":
                 delta = c.eta * g / gn if gn > 0 else 0.0 * g
@@ -217,27 +266,35 @@ def policy_search(
                 K[i] = K[i] - delta
         for i in np.flatnonzero(~active):
             samples[i, m] = samples[i, m - 1]
+            if failed_at[i] < m:  # failed earlier: hold the failing verdict
+                outcome[i, m], rho[i, m] = outcome[i, m - 1], rho[i, m - 1]
         active = failed_at < 0
-        # 4. evaluation of the new gains (uncounted); leaving the stabilising set is failure
+        # 4. the verdict on the new gains (uncounted); a run fails when its controller does
         act = np.flatnonzero(active)
         if len(act):
             finite = np.all(np.isfinite(K[act]), axis=(1, 2))
-            cost_now = np.full(len(act), np.inf)
-            if finite.any():
-                cost_now[finite] = problem.exact_cost(act[finite], K[act[finite]], c.eval_T)
-                eval_samples[act[finite]] += c.eval_T * len(problem.x0s[0])
-            cost[act, m] = cost_now
-            for i in act[~np.isfinite(cost_now)]:
-                failed_at[i], failure[i] = m, f"K_{m} is not stabilising"
+            for i in act[~finite]:
+                failed_at[i], failure[i], outcome[i, m] = m, f"K_{m} is not finite", "diverged"
+            judged = act[finite]
+            if judged.size:
+                verdict = problem.judge(judged, K[judged])
+                cost[judged, m] = verdict.cost
+                outcome[judged, m], rho[judged, m] = verdict.outcome, verdict.rho
+                eval_samples[judged] += verdict.samples
+                for i, bad, what in zip(judged, verdict.failed, verdict.outcome, strict=True):
+                    if bad:
+                        failed_at[i], failure[i] = m, f"K_{m} {what}"
         K_hist[:, m] = K
         active = failed_at < 0
-        _report(callback, m, K, cost[:, m], gnorm[:, m], samples[:, m], active)
+        _report(callback, m, K, cost[:, m], gnorm[:, m], samples[:, m], active, outcome[:, m])
 
-    return SearchResult(K=K_hist, cost=cost, grad_norm=gnorm, samples=samples,
-                        eval_samples=eval_samples, failed_at=failed_at, failure=failure)
+    return SearchResult(K=K_hist, cost=cost, outcome=outcome, rho=rho, grad_norm=gnorm,
+                        samples=samples, eval_samples=eval_samples, failed_at=failed_at,
+                        failure=failure)
 
 
-def _report(callback, m, K, cost, gnorm, samples, active) -> None:
+def _report(callback, m, K, cost, gnorm, samples, active, outcome) -> None:
     if callback is not None:
         callback(Iteration(m=m, K=K.copy(), cost=cost.copy(), grad_norm=gnorm.copy(),
-                           samples=samples.copy(), active=active.copy()))
+                           samples=samples.copy(), active=active.copy(),
+                           outcome=outcome.copy()))

@@ -15,6 +15,7 @@ import numpy as np
 
 from hybridpg_mj.plants import Plant
 from hybridpg_mj.rollout import Criterion, RolloutResult, evaluate
+from hybridpg_mj.verdict import Judgement, LocalModel, VerdictConfig, judge, worst
 
 
 @dataclass(frozen=True)
@@ -27,8 +28,13 @@ class Problem:
       Q, R: cost weights ``(n, n)``, ``(p, p)``.
       x0s: ``(S, m, n)`` support of each system's uniform initial distribution.
       systems: ``(runs,)`` the system each run solves.
+      model: linearisation and remainder bound of every system (for the verdict).
       threads: threads for the rollout engine (``None``: all cores).
-      criterion: when a rollout counts as stabilised.
+      verdict: how a gain is judged (:mod:`hybridpg_mj.verdict`).
+      bound: divergence bound of the search's own rollouts.
+      linear_model: ``(A: (S, n, n), B: (S, n, p))``, the linear model of every system the
+        search may use (the one ``K_lin`` came from); ``None``: the verdict's
+        linearisation ``(model.A, model.B)``.
     """
 
     plant_for: Callable[[np.ndarray], Plant]
@@ -36,17 +42,20 @@ class Problem:
     R: np.ndarray
     x0s: np.ndarray
     systems: np.ndarray
+    model: LocalModel
     threads: int | None = None
-    criterion: Criterion = Criterion()
+    verdict: VerdictConfig = VerdictConfig()
+    linear_model: tuple[np.ndarray, np.ndarray] | None = None
 
     @classmethod
     def shared(
-        cls, plant: Plant, Q: np.ndarray, R: np.ndarray, x0s: np.ndarray, runs: int, **kw
+        cls, plant: Plant, Q: np.ndarray, R: np.ndarray, x0s: np.ndarray, runs: int,
+        model: LocalModel, **kw
     ) -> Problem:
         """``runs`` runs of one plant from the support ``x0s: (m, n)`` (or ``(n,)``)."""
         x0s = np.atleast_2d(np.asarray(x0s, dtype=float))[None]
         return cls(lambda ids: plant, np.asarray(Q, float), np.asarray(R, float), x0s,
-                   np.zeros(runs, dtype=int), **kw)
+                   np.zeros(runs, dtype=int), model, **kw)
 
     @property
     def runs(self) -> int:
@@ -62,12 +71,29 @@ class Problem:
     def rollouts(self, runs: np.ndarray, K: np.ndarray, x0: np.ndarray, T: int) -> RolloutResult:
         """Rollouts of gains ``K: (b, p, n)`` of runs ``runs: (b,)`` from ``x0: (b, n)``."""
         return evaluate(self.plant_for(self.systems[runs]), K, x0, T, self.Q, self.R,
-                        threads=self.threads, criterion=self.criterion)
+                        threads=self.threads, criterion=Criterion(bound=self.verdict.bound))
 
-    def exact_cost(self, runs: np.ndarray, K: np.ndarray, T: int) -> np.ndarray:
-        """``C(K) = E_{x0~D} cost``, exactly over the support, ``(b,)``; ``inf`` if any fails."""
-        m = self.x0s.shape[1]
+    def judge(self, runs: np.ndarray, K: np.ndarray) -> Judgement:
+        """The verdict on gains ``K: (b, p, n)`` of runs ``runs: (b,)`` over the whole support.
+
+        Per gain: the worst outcome over the support's states, ``C(K) = E_{x0~D}`` of the
+        cost (``inf`` if any state fails), the smallest ρ, the longest time to decide, and
+        the transitions simulated (summed).
+        """
+        runs = np.asarray(runs, dtype=int)
+        m, n = self.x0s.shape[1], self.x0s.shape[2]
         rows = np.repeat(runs, m)
-        x0 = self.x0s[self.systems[runs]].reshape(-1, self.x0s.shape[2])
-        costs = self.rollouts(rows, np.repeat(K, m, axis=0), x0, T).costs
-        return costs.reshape(-1, m).mean(axis=1)
+        x0 = self.x0s[self.systems[runs]].reshape(-1, n)
+        systems = self.systems[rows]
+        j = judge(self.plant_for(systems), self.model, systems, np.repeat(K, m, axis=0), x0,
+                  self.Q, self.R, self.verdict, threads=self.threads)
+        return Judgement(outcome=worst(j.outcome.reshape(-1, m)),
+                         cost=j.cost.reshape(-1, m).mean(axis=1),
+                         truncated=j.truncated.reshape(-1, m).mean(axis=1),
+                         rho=j.rho.reshape(-1, m)[:, 0],
+                         decided_s=j.decided_s.reshape(-1, m).max(axis=1),
+                         samples=j.samples.reshape(-1, m).sum(axis=1))
+
+    def exact_cost(self, runs: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """``C(K) = E_{x0~D} cost`` over the verdict's horizon, ``(b,)``; ``inf`` if it fails."""
+        return self.judge(runs, K).cost

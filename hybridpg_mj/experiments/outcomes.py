@@ -1,0 +1,59 @@
+"""Metrics over the verdict shared by the experiments: outcome counts, the sensitivity of
+the headline numbers to the fixed-window rule, and the per-run comparison of the methods.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hybridpg_mj.verdict import OUTCOMES, FixedWindows
+
+TOLERANCES = (1e-1, 1e-2, 1e-3, 1e-6)
+"""Tolerances of the fixed-window rule ``‖x_T‖ ≤ tol ‖x_0‖`` in the sensitivity table."""
+WINDOWS_S = (100.0, 400.0)
+"""Horizons (s) of the fixed-window rule in the sensitivity table."""
+
+
+def outcome_counts(outcomes: np.ndarray) -> dict[str, int]:
+    """``{class: count}`` over every class of :data:`OUTCOMES` (zeros included)."""
+    outcomes = np.asarray(outcomes)
+    return {name: int((outcomes == name).sum()) for name in OUTCOMES}
+
+
+def median(values: np.ndarray) -> float:
+    """Median without interpolation (a value of some run; ``±inf`` allowed)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return float("nan")
+    return float(np.quantile(values, 0.5, method="inverted_cdf"))
+
+
+def fixed_window_sensitivity(fw: FixedWindows, c_lin: np.ndarray, select: np.ndarray,
+                             tolerances: tuple[float, ...] = TOLERANCES) -> list[dict]:
+    """Stabilised rate and improvement median of the runs ``select`` under each fixed-window
+    rule, applied to each run's final gain.
+
+    ``c_lin`` is ``(b,)`` (per run) or a scalar; the improvement of a gain the rule accepts
+    is ``(c_lin − C) / c_lin`` with ``C`` the sum over the first window; ``−inf`` otherwise.
+    """
+    c_lin = np.broadcast_to(np.asarray(c_lin, dtype=float), fw.cost.shape)
+    rows = []
+    for j, horizon in enumerate(fw.horizons_s):
+        for tol in tolerances:
+            ok = fw.stabilised(tol)[:, j] & np.isfinite(fw.cost)
+            imp = np.where(ok, (c_lin - fw.cost) / c_lin, -np.inf)
+            rows.append({"rule": f"|x_T| <= {tol:g} |x_0| at T = {horizon:g} s",
+                         "T_s": horizon, "tol": tol,
+                         "stabilised_rate": float(ok[select].mean()),
+                         "improvement_median": median(imp[select])})
+    return rows
+
+
+def hybrid_better_fraction(hybrid: np.ndarray, model_free: np.ndarray) -> float:
+    """Fraction of (hybrid run, model-free run) pairs in which the hybrid's improvement is
+    larger (ties count one half; two failed runs are a tie)."""
+    h = np.asarray(hybrid, dtype=float)[:, None]
+    m = np.asarray(model_free, dtype=float)[None, :]
+    if h.size == 0 or m.size == 0:
+        return float("nan")
+    return float(((h > m).sum() + 0.5 * (h == m).sum()) / (h.size * m.size))

@@ -1,0 +1,339 @@
+"""The verdict: is ``u = -K x`` a stabilising controller of the nonlinear plant from ``x0``?
+
+Every evaluated gain gets one of five outcome classes (worst first in :data:`SEVERITY`):
+
+* ``diverged``: the trajectory left the bound, went non-finite, or the simulator faulted;
+* ``unstable``: ``ρ(A − B K) ≥ 1`` for the plant's linearisation ``(A, B)`` at the
+  equilibrium, whatever the finite trajectory shows (Lyapunov's indirect method: the
+  equilibrium is then not asymptotically stable, so a trajectory that passes near it is
+  not caught by it);
+* ``fell``: bounded and linearly stable, but the trajectory stops contracting towards the
+  equilibrium (it settles elsewhere, e.g. the pole hanging below the cart, oscillates, or
+  drifts away);
+* ``slow``: bounded, linearly stable, still contracting at the horizon cap, not yet
+  inside the certified region: a controller with a long transient;
+* ``converged``: the trajectory entered a region around the equilibrium in which
+  convergence under ``K`` is certified (below).
+
+``fell``, ``unstable`` and ``diverged`` are failures (:data:`FAILED`); ``converged`` and
+``slow`` are stabilising controllers.
+
+**The certificate.**  Write the plant's one-step map as ``F(x, u) = A x + B u + g(x, u)``.
+:func:`measure_remainder` measures, once per plant, ``γ(s) = safety · max ‖g(z)‖ / ‖z‖``
+over ``z = (x, u)`` sampled on spheres of radius ``≤ s`` (a grid of radii).  For a gain
+with ``A_K = A − B K`` stable, ``P`` solves ``A_Kᵀ P A_K − P + I = 0``, so the linear part
+contracts the norm ``‖x‖_P = √(xᵀ P x)`` by ``ρ_P = √(1 − 1/λ_max(P))`` per step.  In
+``{‖x‖_P ≤ c}`` we have ``‖z‖ ≤ s(c) = κ_K c / √λ_min(P)`` with ``κ_K = √(1 + ‖K‖²)``, so
+
+    ‖x⁺‖_P ≤ (ρ_P + √(λ_max/λ_min) κ_K γ(s(c))) ‖x‖_P .
+
+The certified level ``c`` is the largest on the grid with the bracket ``≤ (1 + ρ_P) / 2``:
+the set is invariant and every trajectory in it converges at least at that rate.  The
+bound on ``g`` is measured, not proved (hence the safety factor, 4 by default).
+
+**The horizon.**  The cost ``C(K)`` is the plain sum over ``horizon_s`` (the first chunk).
+A loop that is not decided at the end of a chunk is simulated for another ``chunk_s``,
+up to ``max_horizon_s``, while ``‖x‖_P`` keeps shrinking by at least ``min_contraction``
+per chunk; when it stops shrinking the loop ``fell``; at the cap it is ``slow``.  All
+horizons are in seconds, converted with the plant's time step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.plants import Plant
+from hybridpg_mj.rollout import ClosedLoop
+
+OUTCOMES = ("converged", "slow", "fell", "unstable", "diverged")
+"""Outcome classes, from best to worst."""
+SEVERITY = {name: i for i, name in enumerate(OUTCOMES)}
+FAILED = frozenset({"fell", "unstable", "diverged"})
+"""Outcomes of a controller that failed."""
+STABILISING = frozenset({"converged", "slow"})
+
+
+@dataclass(frozen=True)
+class VerdictConfig:
+    """How a gain is judged (see the module docstring).  Times in seconds."""
+
+    horizon_s: float = 100.0
+    """Horizon of the cost ``C(K)`` and of the first check."""
+    max_horizon_s: float = 400.0
+    """Cap of the automatic extension of undecided loops."""
+    chunk_s: float = 100.0
+    """Length of each extension."""
+    min_contraction: float = 0.01
+    """An undecided loop must shrink ``‖x‖_P`` by this fraction per chunk to go on."""
+    bound: float = 1e4
+    """``|x_t,i| > bound · max(1, ‖x_0‖_∞)`` is divergence."""
+    safety: float = 4.0
+    """Factor on the measured nonlinear remainder ``γ(s)``."""
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` naming the first bad field."""
+        for name in ("horizon_s", "max_horizon_s", "chunk_s", "bound", "safety"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0) and not (name == "bound"
+                                                                and value == math.inf):
+                raise InputError(f"verdict.{name} must be finite and > 0, got {value}")
+        if self.max_horizon_s < self.horizon_s:
+            raise InputError(f"verdict.max_horizon_s ({self.max_horizon_s}) must be >= "
+                             f"verdict.horizon_s ({self.horizon_s})")
+        if not 0 < self.min_contraction < 1:
+            raise InputError(f"verdict.min_contraction must be in (0, 1), got "
+                             f"{self.min_contraction}")
+
+    def steps(self, dt: float) -> tuple[int, int, int]:
+        """``(T, W, chunks)``: horizon and chunk in steps of ``dt``, extension chunks."""
+        T = max(1, round(self.horizon_s / dt))
+        W = max(1, round(self.chunk_s / dt))
+        chunks = max(0, math.floor((self.max_horizon_s - self.horizon_s) / self.chunk_s + 1e-9))
+        return T, W, chunks
+
+
+# ----------------------------------------------------------------------------- local model
+
+
+@dataclass(frozen=True)
+class LocalModel:
+    """Linearisations and remainder bounds of ``S`` systems at their equilibrium (origin).
+
+    ``A: (S, n, n)``, ``B: (S, n, p)``; ``radii: (k,)`` increasing; ``gamma: (S, k)`` with
+    ``‖F(x, u) − A x − B u‖ ≤ gamma[s, j] ‖(x, u)‖`` whenever ``‖(x, u)‖ ≤ radii[j]``
+    (measured, with the safety factor).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    radii: np.ndarray
+    gamma: np.ndarray
+
+
+RADII = np.logspace(-6, 0.5, 27)
+"""Radii of ``z = (x, u)`` at which the remainder is measured."""
+
+
+def measure_remainder(
+    step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+    A: np.ndarray, B: np.ndarray, rng: np.random.Generator, *, directions: int = 256,
+    safety: float = 4.0, radii: np.ndarray = RADII,
+) -> LocalModel:
+    """Measure ``γ(s)`` of ``S`` systems.
+
+    ``step(ids, X, U) -> X'`` is the one-step map of systems ``ids: (b,)``; ``A: (S, n, n)``,
+    ``B: (S, n, p)``.  ``directions`` unit vectors ``z`` (the same for every system and
+    radius, plus the ``± (n + p)`` coordinate axes) are scaled to each radius; ``γ(s_j)``
+    is ``safety`` times the largest ``‖g(z)‖ / ‖z‖`` over the radii ``≤ s_j``.
+    """
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    S, n, p = B.shape
+    Z = rng.standard_normal((directions, n + p))
+    Z = np.concatenate([Z / np.linalg.norm(Z, axis=1, keepdims=True),
+                        np.eye(n + p), -np.eye(n + p)])
+    pts = (radii[:, None, None] * Z[None]).reshape(-1, n + p)  # (k·D, n + p)
+    kd = len(pts)
+    ids = np.repeat(np.arange(S), kd)
+    Zs = np.tile(pts, (S, 1))
+    X, U = Zs[:, :n], Zs[:, n:]
+    with np.errstate(over="ignore", invalid="ignore"):
+        lin = np.einsum("bij,bj->bi", A[ids], X) + np.einsum("bij,bj->bi", B[ids], U)
+        g = step(ids, X, U) - lin
+        ratio = np.linalg.norm(g, axis=1) / np.linalg.norm(Zs, axis=1)
+    ratio = np.where(np.isfinite(ratio), ratio, np.inf).reshape(S, len(radii), -1).max(axis=2)
+    gamma = safety * np.maximum.accumulate(ratio, axis=1)
+    return LocalModel(A=A, B=B, radii=np.asarray(radii, float), gamma=gamma)
+
+
+def plant_local_model(plant: Plant, A: np.ndarray, B: np.ndarray, rng: np.random.Generator,
+                      safety: float = 4.0) -> LocalModel:
+    """:func:`measure_remainder` of one plant, whose linearisation is ``(A, B)``."""
+    def step(ids: np.ndarray, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        return plant.step(X, U)
+
+    return measure_remainder(step, np.asarray(A)[None], np.asarray(B)[None], rng,
+                             safety=safety)
+
+
+# ----------------------------------------------------------------------------- certificate
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Per gain ``(b,)``: spectral radius, Lyapunov factor and certified level."""
+
+    rho: np.ndarray
+    """``ρ(A − B K)`` of the linearisation."""
+    L: np.ndarray
+    """``(b, n, n)`` with ``P = L Lᵀ`` (zero where ``ρ ≥ 1``): ``‖x‖_P = ‖Lᵀ x‖``."""
+    level: np.ndarray
+    """Certified region ``{‖x‖_P ≤ level}`` (0: none)."""
+    rate: np.ndarray
+    """Guaranteed contraction factor per step inside the region, ``(1 + ρ_P) / 2``."""
+
+    def norm(self, X: np.ndarray) -> np.ndarray:
+        """``‖x‖_P`` of ``X: (b, n)``."""
+        return np.linalg.norm(np.einsum("bji,bj->bi", self.L, X), axis=1)
+
+
+def certify(model: LocalModel, systems: np.ndarray, K: np.ndarray) -> Certificate:
+    """Certificates of gains ``K: (b, p, n)`` of systems ``systems: (b,)``."""
+    K = np.asarray(K, float)
+    b, p, n = K.shape
+    A, B = model.A[systems], model.B[systems]
+    Acl = A - B @ K
+    rho = np.abs(np.linalg.eigvals(Acl)).max(axis=1)
+    stable = np.flatnonzero(rho < 1)
+    L = np.zeros((b, n, n))
+    level = np.zeros(b)
+    rate = np.ones(b)
+    if stable.size:
+        As = Acl[stable]
+        # vec(A_Kᵀ P A_K) = (A_Kᵀ ⊗ A_Kᵀ) vec(P) (row-major vec): solve (I − A_Kᵀ⊗A_Kᵀ) p = vec(I)
+        At = np.swapaxes(As, 1, 2)
+        kron = np.einsum("bij,bkl->bikjl", At, At).reshape(-1, n * n, n * n)
+        rhs = np.tile(np.eye(n).reshape(1, n * n, 1), (len(stable), 1, 1))
+        P = np.linalg.solve(np.eye(n * n) - kron, rhs).reshape(-1, n, n)
+        P = 0.5 * (P + np.swapaxes(P, 1, 2))
+        lam = np.linalg.eigvalsh(P)
+        lmin, lmax = lam[:, 0], lam[:, -1]
+        ok = np.isfinite(lmax) & (lmin > 0)
+        idx = stable[ok]
+        P, lmin, lmax = P[ok], lmin[ok], lmax[ok]
+        L[idx] = np.linalg.cholesky(P)
+        rho_P = np.sqrt(np.clip(1.0 - 1.0 / lmax, 0.0, 1.0))
+        kappa_K = np.sqrt(1.0 + np.linalg.norm(K[idx], ord=2, axis=(1, 2)) ** 2)
+        gamma_star = (1.0 - rho_P) / (2.0 * kappa_K * np.sqrt(lmax / lmin))
+        g = model.gamma[systems[idx]]  # (k', radii)
+        fits = g <= gamma_star[:, None]
+        # largest radius index j with every γ up to j below γ* (γ is increasing in j)
+        j = np.where(fits[:, 0], fits.cumprod(axis=1).sum(axis=1) - 1, -1)
+        has = j >= 0
+        s = np.where(has, model.radii[np.maximum(j, 0)], 0.0)
+        level[idx] = np.where(has, s * np.sqrt(lmin) / kappa_K, 0.0)
+        rate[idx] = 0.5 * (1.0 + rho_P)
+    return Certificate(rho=rho, L=L, level=level, rate=rate)
+
+
+# ----------------------------------------------------------------------------- verdict
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """The verdict on ``b`` closed loops."""
+
+    outcome: np.ndarray
+    """``(b,)`` str, one of :data:`OUTCOMES`."""
+    cost: np.ndarray
+    """``(b,)`` the sum over ``horizon_s`` (``+inf`` for a failure)."""
+    truncated: np.ndarray
+    """``(b,)`` the same sum, finite unless the loop diverged in the first chunk."""
+    rho: np.ndarray
+    """``(b,)`` ``ρ(A − B K)``."""
+    decided_s: np.ndarray
+    """``(b,)`` simulated time (s) when the verdict was reached."""
+    samples: np.ndarray
+    """``(b,)`` transitions simulated."""
+
+    @property
+    def failed(self) -> np.ndarray:
+        return np.isin(self.outcome, list(FAILED))
+
+    @property
+    def stabilising(self) -> np.ndarray:
+        return np.isin(self.outcome, list(STABILISING))
+
+
+def judge(plant: Plant, model: LocalModel, systems: np.ndarray, K: np.ndarray, x0: np.ndarray,
+          Q: np.ndarray, R: np.ndarray, config: VerdictConfig = VerdictConfig(), *,
+          threads: int | None = None) -> Judgement:
+    """Judge gains ``K: (b, p, n)`` from ``x0: (b, n)``; row ``i`` of ``plant`` is system
+    ``systems[i]`` of ``model`` (for a single plant, ``systems = zeros(b)``)."""
+    K = np.asarray(K, float)
+    b = K.shape[0]
+    x0 = np.broadcast_to(np.asarray(x0, float), (b, K.shape[2]))
+    systems = np.broadcast_to(np.asarray(systems, dtype=int), (b,))
+    T, W, chunks = config.steps(plant.dt)
+    cert = certify(model, systems, K)
+    loop = ClosedLoop(plant, K, x0, Q, R, threads=threads, bound=config.bound)
+    loop.run(T)
+    with np.errstate(over="ignore", invalid="ignore"):
+        truncated = np.where(loop.diverged, np.inf, loop.cost)
+    code = np.full(b, -1)
+    decided_t = np.zeros(b, dtype=np.int64)
+    v_prev = cert.norm(loop.x0)
+    for k in range(chunks + 1):
+        undecided = code < 0
+        div = undecided & loop.diverged
+        code[div] = SEVERITY["diverged"]
+        unstable = undecided & ~div & ~(cert.rho < 1)
+        code[unstable] = SEVERITY["unstable"]
+        undecided = code < 0
+        v = cert.norm(loop.x)
+        conv = undecided & (v <= cert.level)
+        code[conv] = SEVERITY["converged"]
+        stuck = undecided & ~conv & ~(v <= (1.0 - config.min_contraction) * v_prev)
+        code[stuck] = SEVERITY["fell"]
+        decided_t[(code >= 0) & (decided_t == 0)] = loop.t[(code >= 0) & (decided_t == 0)]
+        undecided = code < 0
+        if not undecided.any():
+            break
+        if k == chunks:
+            code[undecided] = SEVERITY["slow"]
+            decided_t[undecided] = loop.t[undecided]
+            break
+        v_prev = v
+        loop.run(W, undecided, accumulate=False)
+    outcome = np.array(OUTCOMES, dtype=object)[code].astype(str)
+    failed = np.isin(outcome, list(FAILED))
+    return Judgement(outcome=outcome, cost=np.where(failed, np.inf, truncated),
+                     truncated=truncated, rho=cert.rho, decided_s=decided_t * plant.dt,
+                     samples=loop.t.copy())
+
+
+def worst(outcomes: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The worst outcome along ``axis`` of a str array."""
+    codes = np.vectorize(SEVERITY.__getitem__, otypes=[int])(outcomes)
+    return np.array(OUTCOMES)[codes.max(axis=axis)]
+
+
+# ----------------------------------------------------------------------------- fixed windows
+
+
+@dataclass(frozen=True)
+class FixedWindows:
+    """The fixed-window rule's raw numbers for ``b`` loops at horizons ``horizons_s``."""
+
+    horizons_s: tuple[float, ...]
+    cost: np.ndarray
+    """``(b,)`` the sum over the first horizon."""
+    ratio: np.ndarray
+    """``(b, h)`` ``‖x_T‖ / ‖x_0‖`` at each horizon (``inf`` once diverged)."""
+
+    def stabilised(self, tol: float) -> np.ndarray:
+        """``(b, h)`` the rule ``‖x_T‖ ≤ tol ‖x_0‖`` (and bounded) at each horizon."""
+        return self.ratio <= tol
+
+
+def fixed_windows(plant: Plant, K: np.ndarray, x0: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                  horizons_s: tuple[float, ...] = (100.0, 400.0), *, bound: float = 1e4,
+                  threads: int | None = None) -> FixedWindows:
+    """Roll ``K: (b, p, n)`` out from ``x0`` to each horizon (s, increasing) in one pass."""
+    steps = [max(1, round(h / plant.dt)) for h in horizons_s]
+    loop = ClosedLoop(plant, K, x0, Q, R, threads=threads, bound=bound)
+    x0n = np.linalg.norm(loop.x0, axis=1)
+    ratio, done, cost = [], 0, None
+    for k, T in enumerate(steps):
+        loop.run(T - done, accumulate=k == 0)
+        done = T
+        if cost is None:
+            cost = loop.cost
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = np.linalg.norm(loop.x, axis=1) / x0n
+        ratio.append(np.where(loop.diverged, np.inf, r))
+    return FixedWindows(tuple(horizons_s), cost, np.stack(ratio, axis=1))
