@@ -2,7 +2,8 @@
 
 Rooms: ``plants`` (the systems), ``control`` (linearisation, LQR), ``rollout`` (batched
 closed-loop cost), ``search`` (zeroth-order policy search), ``experiments`` (the paper's
-figures), ``record`` (Rerun logging), ``cli``.
+figures, result directories and tables), ``record`` (Rerun logging), ``cli`` (``hybridpg``,
+also ``python -m hybridpg_mj``), ``interrupts`` (Ctrl-C and SIGTERM as exceptions).
 """
 
 __version__ = "0.1.0"

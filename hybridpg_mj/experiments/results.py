@@ -1,35 +1,82 @@
-"""Result files shared by the experiments: a results directory written all or nothing.
+"""Results directories that cannot eat data: locked, marked, written aside, swapped in whole.
 
-``ResultsDir`` writes into a hidden temporary directory beside the target and moves it
-into place only when every file is written, so an error or an interrupt never leaves a
-half-written results directory.  A non-empty target is refused unless ``force``.
+A run that writes ``OUT`` (``PARENT/NAME``):
+
+1. takes a lock on it at start, before computing (:func:`check_out_dir`): ``flock`` on
+   ``PARENT/.NAME.lock``, which holds the owner's PID; a second run into the same directory is
+   refused with one line;
+2. removes what a killed run left beside it (``.NAME.partial-PID-*`` and ``.NAME.trash-PID-*``
+   whose process is dead; a trash directory is put back if ``OUT`` is missing) and says so on
+   stderr in one line;
+3. writes into ``PARENT/.NAME.partial-PID-XXXXXXXX`` (:class:`ResultsDir`), which first gets
+   the marker file ``.hybridpg-results`` (JSON: tool and version);
+4. when every file is written, puts it in place in one step: a rename, or for a non-empty
+   ``OUT`` an exchange of the two directories (Linux ``renameat2(RENAME_EXCHANGE)``; two
+   renames elsewhere); the replaced directory becomes ``.NAME.trash-PID-XXXXXXXX`` and is
+   removed.
+
+``force`` replaces only a directory holding the marker (one this tool wrote) or an empty one;
+anything else is refused.  An error, Ctrl-C or SIGTERM removes the partial directory, the lock
+file and the parent directories the run created; the renames and removals run with SIGINT and
+SIGTERM held back (:func:`~hybridpg_mj.interrupts.deferred`), so nothing is half-written or
+half-removed.  POSIX only (``fcntl``).
 """
 
 from __future__ import annotations
 
+import atexit
+import ctypes
+import errno
+import fcntl
 import json
 import os
+import re
+import secrets
 import shutil
-import tempfile
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hybridpg_mj import __version__
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.interrupts import deferred
 from hybridpg_mj.jsonio import dumps, write_json
+
+MARKER = ".hybridpg-results"
+TOOL = "hybridpg_mj"
 
 
 def check_out_dir(out: Path, force: bool) -> Path:
-    """Refuse a non-empty ``out`` unless ``force``, a file in its place or on its path, the
-    root, and a path whose nearest existing ancestor is not writable.  Returns it resolved."""
+    """Check ``out`` and lock it for this process; returns it resolved.
+
+    Refused (``InputError``, one line): the root, a file in its place or on its path, a path
+    whose nearest existing ancestor is not writable, a directory that another run holds, a
+    non-empty directory without the marker (even with ``force``), and one with the marker
+    unless ``force``.  The lock is kept until the :class:`ResultsDir` of the same ``out``
+    ends, or until :func:`release_out_locks` (the CLI calls it on the way out), or the process
+    ends; calling this again for a locked ``out`` reuses the lock.
+    """
+    out = _resolve(out)
+    lock = _HELD.setdefault(out, OutLock(out))  # registered first: an interrupt releases it
+    try:
+        if lock.fd is None:
+            lock.acquire()
+        check_target(out, force)
+        _remove_stale(out)
+    except BaseException:
+        release_out_lock(out)
+        raise
+    return out
+
+
+def _resolve(out: Path) -> Path:
     out = Path(out).expanduser().resolve()
     if out.parent == out:
         raise InputError(f"--out {out} is the root of the file system")
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise InputError(f"--out {out} is not empty; pass --force to overwrite it")
     ancestor = out.parent
     while not ancestor.exists():
         ancestor = ancestor.parent
@@ -40,40 +87,237 @@ def check_out_dir(out: Path, force: bool) -> Path:
     return out
 
 
+def is_results_dir(path: Path) -> bool:
+    """Whether ``path`` holds the marker of a directory this tool wrote."""
+    try:
+        return json.loads((Path(path) / MARKER).read_text()).get("tool") == TOOL
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def check_target(out: Path, force: bool) -> None:
+    """Refuse a non-empty ``out`` that has no marker, or that has one when not ``force``."""
+    if not out.is_dir():
+        return
+    if not any(out.iterdir()):
+        return
+    if not is_results_dir(out):
+        raise InputError(f"--out {out} is not empty and was not written by hybridpg (no "
+                         f"{MARKER} in it): refusing to replace it, even with --force; "
+                         f"choose another --out")
+    if not force:
+        raise InputError(f"--out {out} holds earlier results; pass --force to replace them")
+
+
+# ----------------------------------------------------------------------------- the lock
+
+
+class OutLock:
+    """An exclusive ``flock`` on ``PARENT/.NAME.lock`` for the output directory ``out``.
+
+    The parents of ``out`` are created if missing (and removed again, if still empty, on
+    release).  The lock file is unlinked before the lock is dropped; a run that opened the old
+    file meanwhile sees that the path no longer names it and tries again, so two runs never
+    both hold a lock on ``out``.
+    """
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.path = out.parent / f".{out.name}.lock"
+        self.fd: int | None = None
+        self._made: list[Path] = []
+
+    def acquire(self) -> None:
+        missing = [a for a in reversed(self.out.parents) if not a.exists()]
+        for _ in range(100):
+            with deferred():
+                self.out.parent.mkdir(parents=True, exist_ok=True)
+                self._made = missing
+                try:
+                    fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+                except FileNotFoundError:  # a parent was removed by a run that just ended
+                    continue
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                    os.close(fd)
+                    self._remove_made()
+                    raise InputError(f"--out {self.out} is being written by another hybridpg "
+                                     f"run (pid {holder}); wait for it or choose another --out"
+                                     ) from None
+                try:
+                    same = os.path.samestat(os.stat(self.path), os.fstat(fd))
+                except FileNotFoundError:
+                    same = False
+                if not same:  # its previous holder unlinked it before we locked it
+                    os.close(fd)
+                    continue
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+                self.fd = fd
+                return
+        raise InputError(f"--out {self.out}: could not take the lock {self.path}")
+
+    def release(self) -> None:
+        with deferred():
+            if self.fd is not None:
+                try:
+                    os.unlink(self.path)
+                except FileNotFoundError:
+                    pass
+                os.close(self.fd)
+                self.fd = None
+            self._remove_made()
+
+    def _remove_made(self) -> None:
+        """Remove the parents that :meth:`acquire` created, if nothing else is in them."""
+        for made in reversed(self._made):
+            try:
+                made.rmdir()
+            except OSError:
+                break
+        self._made = []
+
+
+_HELD: dict[Path, OutLock] = {}
+
+
+def release_out_lock(out: Path) -> None:
+    """Drop this process's lock on ``out`` (resolved), if it holds one."""
+    lock = _HELD.pop(out, None)
+    if lock is not None:
+        lock.release()
+
+
+def release_out_locks() -> None:
+    """Drop every lock this process holds (a run that failed between check and write)."""
+    for out in list(_HELD):
+        release_out_lock(out)
+
+
+atexit.register(release_out_locks)
+
+
+# ----------------------------------------------------------------------------- leftovers
+
+
+def _leftover_pattern(name: str) -> re.Pattern:
+    """``.NAME.partial-PID-TOKEN`` and ``.NAME.trash-PID-TOKEN``; also the ``.NAME.partial-XXXX``
+    of versions before the lock (no PID)."""
+    return re.compile(rf"\.{re.escape(name)}\.(?:(partial|trash)-(\d+)-[0-9a-f]+|partial-\w+)")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def _remove_stale(out: Path) -> None:
+    """Remove the partial and trash directories of dead runs beside ``out`` (the caller holds
+    the lock, so no live run of this version is writing them); one line on stderr if any."""
+    if not out.parent.is_dir():
+        return
+    pattern = _leftover_pattern(out.name)
+    removed, kept, restored = [], [], []
+    for entry in sorted(out.parent.iterdir()):
+        match = pattern.fullmatch(entry.name)
+        if match is None or entry.is_symlink() or not entry.is_dir():
+            continue
+        kind, pid = match.group(1), int(match.group(2)) if match.group(2) else None
+        if pid == os.getpid():
+            continue
+        if pid is not None and _alive(pid):
+            kept.append(f"{entry.name} (pid {pid} is running)")
+            continue
+        with deferred():
+            if kind == "trash" and not out.exists() and is_results_dir(entry):
+                # killed between the two renames of a swap without RENAME_EXCHANGE
+                entry.rename(out)
+                restored.append(entry.name)
+            else:
+                shutil.rmtree(entry, ignore_errors=True)
+                removed.append(entry.name)
+    if removed or kept or restored:
+        parts = [f"restored {name} as {out.name}" for name in restored]
+        if removed:
+            parts.append(f"removed {', '.join(removed)} (left by an interrupted run)")
+        if kept:
+            parts.append(f"kept {', '.join(kept)}")
+        print(f"hybridpg: beside {out}: {'; '.join(parts)}", file=sys.stderr)
+
+
+# ----------------------------------------------------------------------------- the writer
+
+
 class ResultsDir:
-    """Context manager: ``with ResultsDir(out, force) as d: d.json("summary.json", obj)``."""
+    """Context manager: ``with ResultsDir(out, force) as d: d.json("summary.json", obj)``.
+
+    Takes (or reuses) the lock of :func:`check_out_dir`, writes into a partial directory beside
+    ``out`` and, when the block ends without an exception, puts it in place; with an exception
+    (``KeyboardInterrupt`` and :class:`~hybridpg_mj.interrupts.Terminated` included) removes
+    it.  Either way the lock is released.
+    """
 
     def __init__(self, out: Path, force: bool = False):
         self.out = check_out_dir(out, force)
+        self.force = force
         self.path: Path | None = None
-        self._made: list[Path] = []  # parent directories this writer created
+
+    def _sibling(self, kind: str) -> Path:
+        token = secrets.token_hex(4)
+        return self.out.parent / f".{self.out.name}.{kind}-{os.getpid()}-{token}"
 
     def __enter__(self) -> ResultsDir:
-        missing = [a for a in reversed(self.out.parents) if not a.exists()]
-        self.out.parent.mkdir(parents=True, exist_ok=True)
-        self._made = missing
-        self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
-        umask = os.umask(0)
-        os.umask(umask)
-        self.path.chmod(0o777 & ~umask)  # mkdtemp makes it private; results are not
+        try:
+            with deferred():
+                self.path = self._sibling("partial")
+                self.path.mkdir()
+            (self.path / MARKER).write_text(
+                json.dumps({"tool": TOOL, "version": __version__}) + "\n")
+        except BaseException:
+            self._discard()
+            raise
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is None:
+                try:
+                    self._commit()
+                except BaseException:
+                    self._discard()
+                    raise
+            else:
+                self._discard()
+        finally:
+            release_out_lock(self.out)
+
+    def _discard(self) -> None:
+        with deferred():
+            if self.path is not None:
+                shutil.rmtree(self.path, ignore_errors=True)
+
+    def _commit(self) -> None:
         assert self.path is not None
-        if exc_type is not None:
-            shutil.rmtree(self.path, ignore_errors=True)
-            for made in reversed(self._made):  # leave the tree as it was
-                if made.is_dir() and not any(made.iterdir()):
-                    made.rmdir()
-            return
-        if self.out.exists():
-            trash = self.out.with_name(f".{self.out.name}.old")
-            shutil.rmtree(trash, ignore_errors=True)
-            self.out.rename(trash)
-            self.path.rename(self.out)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            self.path.rename(self.out)
+        check_target(self.out, self.force)  # files may have appeared while we computed
+        with deferred():
+            if self.out.is_dir() and any(self.out.iterdir()):
+                trash = self._sibling("trash")
+                if _exchange(self.path, self.out):  # self.path now names the old results
+                    self.path.rename(trash)
+                else:
+                    self.out.rename(trash)
+                    self.path.rename(self.out)
+                shutil.rmtree(trash, ignore_errors=True)
+            else:  # absent, or an empty directory (which a rename replaces)
+                self.path.rename(self.out)
+            self.path = None
 
     def file(self, name: str) -> Path:
         """Path of ``name`` inside the (temporary) directory being written."""
@@ -87,6 +331,34 @@ class ResultsDir:
         with self.file(name).open("w") as fh:
             for row in rows:
                 fh.write(dumps(row) + "\n")
+
+    def parquet(self, name: str, rows: list[dict]) -> None:
+        """A table, one row per dict (see :func:`~hybridpg_mj.experiments.tables.write_parquet`)."""
+        from hybridpg_mj.experiments.tables import write_parquet
+
+        write_parquet(self.file(name), rows)
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths in one step; ``False`` where the system cannot."""
+    renameat2 = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)
+    if renameat2 is None:
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                          ctypes.c_uint]
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+# ----------------------------------------------------------------------------- shared helpers
 
 
 def check_run_settings(runs: int, seed: int, search) -> None:
