@@ -34,7 +34,9 @@ def test_cost_of_k_lin_and_of_zero(capsys):
     obj = json.loads(out)
     assert code == 0 and obj["stabilised"] and obj["cost"] > 0
     code, out, _ = run(capsys, "cost", "--K", "[[0, 0, 0, 0]]", "--json")
-    assert code == 0 and json.loads(out) == {"cost": None, "stabilised": False}
+    obj = json.loads(out)
+    assert code == 0 and obj["cost"] is None and obj["stabilised"] is False
+    assert obj["outcome"] == "unstable" and obj["spectral_radius"] > 1
 
 
 @pytest.mark.parametrize(

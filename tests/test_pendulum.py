@@ -34,6 +34,7 @@ def test_hybrid_regression_stabilisation_rate_and_improvement(quick_result):
     s = pend.summary(quick_result)
     hybrid = s["methods"]["hybrid"]
     assert hybrid["stabilised_rate"] == 1.0
+    assert hybrid["certified_rate"] == 1.0 and hybrid["outcomes"]["converged"] == 3
     assert hybrid["improvement_median"] >= 0.4 * s["available_improvement"]
     assert s["c_star"] < s["c_lin"]
     # the model-free baseline was run from the paper's box and is reported
@@ -45,6 +46,14 @@ def test_hybrid_regression_stabilisation_rate_and_improvement(quick_result):
     assert np.all(K0[:, [0, 2]] <= 0) and np.all(K0[:, [1, 3]] >= 0)
     assert np.all(np.abs(K0) <= 15)
     assert 0 < s["model_free_init_acceptance"] < 1
+    # every model-free start is certified (no linearly unstable start slips in)
+    sr = quick_result.search
+    assert np.all(sr.outcome[3:, 0] == "converged") and np.all(sr.rho[3:, 0] < 1)
+    # a run fails only on a failing verdict, and then its outcome says which
+    for i in np.flatnonzero(~sr.stabilised):
+        assert sr.outcome[i, -1] in ("fell", "unstable", "diverged")
+    assert set(s["methods"]["model_free"]["outcomes"]) == {
+        "converged", "slow", "fell", "unstable", "diverged"}
 
 
 def test_k_star_is_a_stationary_point_below_k_lin(quick_result):
@@ -91,7 +100,8 @@ def test_cli_pendulum_writes_all_files(tmp_path, capsys):
         assert (r["final_cost"] is None) == (not r["stabilised"])
         assert len(r["cost_curve"]) == 4 and len(r["K_curve"]) == 4
     config = json.loads((out / "config.json").read_text())
-    assert config["search"]["M"] == 3 and "mujoco" in config["versions"]
+    assert config["search"]["M"] == 3 and config["experiment"] == "pendulum"
+    assert "mujoco" in json.loads((out / "provenance.json").read_text())["versions"]
 
 
 def test_cli_refuses_non_empty_out_and_bad_flags(tmp_path, capsys):
@@ -102,7 +112,7 @@ def test_cli_refuses_non_empty_out_and_bad_flags(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "not empty" in err and len(err.strip().splitlines()) == 1
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
-    for argv, needle in ((["--runs", "0"], "> 0"), (["--preset", "nope"], "invalid choice"),
+    for argv, needle in ((["--runs", "0"], "must be in [1"), (["--preset", "nope"], "preset"),
                          (["--iterations", "x"], "integer")):
         code = main(["pendulum", *argv, "--out", str(tmp_path / "new"), "--quiet"])
         err = capsys.readouterr().err

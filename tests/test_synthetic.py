@@ -159,9 +159,13 @@ def test_improvement_conventions():
 
 
 def test_write_figures(quick, tmp_path):
+    from hybridpg_mj.experiments.synthetic_report import write_figures
+
     _, res = quick
-    paths = syn.write_figures(res, tmp_path)
-    assert [p.name for p in paths] == ["fig3a_improvement_vs_ell.png", "fig3b_samples_vs_ell.png"]
+    paths = write_figures(syn.summary(res), tmp_path)
+    assert [p.name for p in paths] == ["fig3a_improvement_vs_ell.png",
+                                       "fig3a_improvement_vs_ell.pdf",
+                                       "fig3b_samples_vs_ell.png", "fig3b_samples_vs_ell.pdf"]
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 

@@ -5,5 +5,6 @@ def cli_commands() -> list:
     """``register(subparsers)`` functions of the experiment subcommands."""
     from hybridpg_mj.experiments import commands
 
-    return [commands.register_pendulum, commands.register_synthetic,
-            commands.register_landscape]
+    return [lambda sub: commands.register(sub, "pendulum"),
+            lambda sub: commands.register(sub, "synthetic"),
+            commands.register_landscape, commands.register_plot]

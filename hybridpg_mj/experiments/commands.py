@@ -1,240 +1,226 @@
-"""The experiment subcommands of ``hybridpg``: flags, progress bar, files, the final table.
+"""The experiment subcommands of ``hybridpg``: one generic path from flags to files.
 
-The experiments' compute functions are pure; their ``write_*`` / figure functions are
-called only from here (and so from ``runners/``), inside a :class:`ResultsDir`.
+For every registered :class:`~hybridpg_mj.experiments.protocol.Experiment`: resolve the
+config (``--preset``, ``--config FILE``, shortcut flags, ``--set KEY=VALUE``), print it
+(``--print-config``) or check ``--out``, run with a progress bar, write the results
+directory atomically (:class:`ResultsDir`), print the table.  ``hybridpg plot DIR``
+redraws the figures of a finished directory without simulating.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
+import json
 from pathlib import Path
 
-import numpy as np
-
+from hybridpg_mj.config import to_dict
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.progress import Progress
+from hybridpg_mj.experiments.protocol import Experiment, Shortcut, config_document
 from hybridpg_mj.experiments.results import ResultsDir, check_out_dir
+from hybridpg_mj.record.sinks import add_rerun_flags
+
+MAX_RUNS = 100_000
+MAX_ITERATIONS = 1_000_000
+MAX_THREADS = 256
 
 
-def add_common_flags(p: argparse.ArgumentParser, presets: list[str], default_out: str) -> None:
-    """Flags shared by ``pendulum`` and ``synthetic``."""
-    p.add_argument("--preset", default="default", choices=presets,
-                   help="'paper' = the paper's settings, 'default' = our measured choice")
-    p.add_argument("--runs", type=_positive_int, default=None, help="runs per method")
-    p.add_argument("--seed", type=_nonnegative_int, default=0)
-    p.add_argument("--iterations", type=_positive_int, default=None,
-                   help="iterations M (default: the preset's)")
-    p.add_argument("--out", type=Path, default=None, help=f"results directory ({default_out})")
-    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
-    p.add_argument("--rerun", action="store_true", help="also write DIR/recording.rrd")
-    p.add_argument("--threads", type=_threads, default=None, help="rollout threads (<= 256)")
+def _int_in(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be in [{lo}, {hi}], got {value}")
+        return value
+
+    return parse
 
 
-def _positive_int(text: str) -> int:
-    value = _int(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
-    return value
+RUNS = Shortcut("--runs", "runs", _int_in(1, MAX_RUNS), "runs per method")
+SEED = Shortcut("--seed", "seed", _int_in(0, 2**63 - 1), "root of every generator")
+ITERATIONS = Shortcut("--iterations", "search.M", _int_in(1, MAX_ITERATIONS),
+                      "iterations M (default: the preset's)")
+THREADS = Shortcut("--threads", "threads", _int_in(1, MAX_THREADS), "rollout threads")
 
 
-def _threads(text: str) -> int:
-    value = _positive_int(text)
-    if value > 256:
-        raise argparse.ArgumentTypeError(f"must be <= 256, got {value}")
-    return value
+# ----------------------------------------------------------------------------- registry
 
 
-def _nonnegative_int(text: str) -> int:
-    value = _int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-
-
-class Progress:
-    """A tqdm bar over iterations fed by the search callback (silent when quiet)."""
-
-    def __init__(self, total: int, quiet: bool, desc: str):
-        self.bar = None
-        if not quiet:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc=desc, unit="it", file=sys.stderr, leave=True)
-
-    def __call__(self, it) -> None:
-        if self.bar is not None and it.m > 0:
-            self.bar.update(1)
-            self.bar.set_postfix(active=f"{int(it.active.sum())}/{it.active.size}")
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
-# ----------------------------------------------------------------------------- pendulum
-
-
-def register_pendulum(sub) -> None:
-    from hybridpg_mj.experiments.pendulum import PRESETS
-    from hybridpg_mj.plants import DEFAULT_PLANT, PLANTS
-
-    p = sub.add_parser("pendulum", help="Figure 4: hybrid vs model-free on the cart-pole")
-    p.add_argument("--plant", default=DEFAULT_PLANT,
-                   choices=[k for k in PLANTS if k.startswith("cartpole")])
-    p.add_argument("--linear-model", default="fd", choices=("fd", "lstsq"),
-                   help="(A, B) for K_lin: finite differences, or least squares from data")
-    add_common_flags(p, list(PRESETS), "results/pendulum-PLANT-PRESET")
-    p.set_defaults(func=cmd_pendulum)
-
-
-def pendulum_config(args: argparse.Namespace):
-    from hybridpg_mj.experiments.pendulum import PRESETS, PendulumConfig
-
-    search = PRESETS[args.preset]()
-    if args.iterations is not None:
-        search = dataclasses.replace(search, M=args.iterations)
-    kw = {"runs": args.runs} if args.runs is not None else {}
-    return PendulumConfig(plant=args.plant, preset=args.preset, search=search, seed=args.seed,
-                          threads=args.threads, linear_model=args.linear_model, **kw)
-
-
-def cmd_pendulum(args: argparse.Namespace) -> int:
-    from hybridpg_mj.experiments import figures
+def _pendulum() -> Experiment:
     from hybridpg_mj.experiments import pendulum as pend
+    from hybridpg_mj.experiments import pendulum_report as rep
+    from hybridpg_mj.plants import PLANTS
 
-    config = pendulum_config(args)
-    config.validate()
-    out = args.out or Path("results") / f"pendulum-{config.plant}-{config.preset}"
-    check_out_dir(out, args.force)
-    progress = Progress(config.search.M, args.quiet, f"pendulum {config.plant} {config.preset}")
-    try:
-        res = pend.run_pendulum(config, progress)
-    finally:
-        progress.close()
-    summary = pend.summary(res)
-    records = pend.run_records(res)
-    with ResultsDir(out, args.force) as d:
-        d.json("config.json", pend.config_record(res))
-        d.jsonl("runs.jsonl", records)
-        d.json("summary.json", summary)
-        d.json("timing.json", pend.timing_record(res))
-        imp = pend.improvement(res.c_lin, res.search.cost[:, -1])
-        figures.learning_curves(d.file("fig4a_learning_curves.png"), res.search.samples,
-                                res.search.cost, res.methods, res.c_lin, res.optimum.cost)
-        figures.improvement_histogram(d.file("fig4b_improvement_hist.png"), imp, res.methods,
-                                      summary["available_improvement"])
-        if args.rerun:
-            from hybridpg_mj.record import pendulum_recording
-
-            pendulum_recording(res, records, d.file("recording.rrd"), pend.config_record(res))
-    if not args.quiet:
-        print(pendulum_table(summary, res, out))
-    return 0
+    return Experiment(
+        name="pendulum", help="Figure 4: hybrid vs model-free on the cart-pole",
+        config_type=pend.PendulumConfig, presets=pend.CONFIG_PRESETS, run=pend.run_pendulum,
+        report=rep.report, table=rep.table,
+        default_out=lambda c: Path("results") / f"pendulum-{c.plant}-{c.preset}",
+        iterations=lambda c: c.search.M,
+        shortcuts=(Shortcut("--plant", "plant", _choice(list(PLANTS)), "registered plant"),
+                   Shortcut("--linear-model", "linear_model", _choice(["fd", "lstsq"]),
+                            "(A, B) for K_lin: finite differences, or least squares"),
+                   RUNS, SEED, ITERATIONS, THREADS))
 
 
-def _pct(x) -> str:
-    return "   -inf" if x is None or not np.isfinite(x) else f"{100 * x:6.2f}%"
-
-
-def pendulum_table(summary: dict, res, out: Path) -> str:
-    """The short table printed at the end of ``hybridpg pendulum``."""
-    avail = summary["available_improvement"]
-    lines = [
-        f"plant {summary['plant']}, preset {summary['preset']}, {summary['runs']} runs per "
-        f"method, seed {summary['seed']}",
-        f"C(K_lin) = {summary['c_lin']:.4f}   C(K*) = {summary['c_star']:.4f}   available "
-        f"improvement {100 * avail:.2f}%   model-free init acceptance "
-        f"{100 * summary['model_free_init_acceptance']:.3f}%",
-        f"{'method':<11} {'stabilised':>10} {'improvement median [p10, p90]':>32} "
-        f"{'of available':>12} {'samples to 98%':>15}",
-    ]
-    for method, m in summary["methods"].items():
-        s98 = m["samples_to_98pct_median"]
-        s98 = f"{s98:,.0f}" if s98 is not None and np.isfinite(s98) else "never"
-        med = m["improvement_median"]
-        of_avail = med / avail if np.isfinite(med) else None
-        lines.append(
-            f"{method:<11} {m['stabilised_rate']:>10.0%} {_pct(m['improvement_median']):>10} "
-            f"[{_pct(m['improvement_p10'])}, {_pct(m['improvement_p90'])}] "
-            f"{_pct(of_avail):>12} {s98:>15}"
-        )
-    lines += [f"results: {out}/", f"figures: {out}/fig4a_learning_curves.png, "
-              f"{out}/fig4b_improvement_hist.png"]
-    if (out / "recording.rrd").exists():
-        lines.append(f"recording: {out}/recording.rrd (open with: rerun {out}/recording.rrd)")
-    return "\n".join(lines)
-
-
-# ----------------------------------------------------------------------------- synthetic
-
-
-def register_synthetic(sub) -> None:
-    from hybridpg_mj.experiments.synthetic import PRESETS
-
-    p = sub.add_parser("synthetic", help="Figure 3: hybrid vs model-free over the scale of f")
-    add_common_flags(p, list(PRESETS), "results/synthetic-PRESET")
-    p.add_argument("--theory", action="store_true",
-                   help="also measure the ℓ threshold against Theorem 1 on 20 fixed systems "
-                        "(5 when --runs < 20): theory/threshold.json")
-    p.set_defaults(func=cmd_synthetic)
-
-
-def cmd_synthetic(args: argparse.Namespace) -> int:
+def _synthetic() -> Experiment:
     from hybridpg_mj.experiments import synthetic as syn
+    from hybridpg_mj.experiments import synthetic_report as rep
 
-    search = syn.PRESETS[args.preset]()
-    if args.iterations is not None:
-        search = dataclasses.replace(search, M=args.iterations)
-    kw = {"runs": args.runs} if args.runs is not None else {}
-    config = syn.SyntheticConfig(preset=args.preset, search=search, seed=args.seed,
-                                 threads=args.threads, **kw)
-    config.validate()
-    out = args.out or Path("results") / f"synthetic-{config.preset}"
+    return Experiment(
+        name="synthetic", help="Figure 3: hybrid vs model-free over the scale of f",
+        config_type=syn.SyntheticConfig, presets=syn.CONFIG_PRESETS, run=syn.run_synthetic,
+        report=rep.report, table=lambda s, out: rep.summary_table(s),
+        default_out=lambda c: Path("results") / f"synthetic-{c.preset}",
+        iterations=lambda c: c.search.M, shortcuts=(RUNS, SEED, ITERATIONS, THREADS))
+
+
+EXPERIMENTS = {"pendulum": _pendulum, "synthetic": _synthetic}
+
+
+def _choice(options: list[str]):
+    def parse(text: str) -> str:
+        if text not in options:
+            raise argparse.ArgumentTypeError(f"choose one of {', '.join(options)}; got "
+                                             f"{text!r}")
+        return text
+
+    return parse
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def register(sub, name: str) -> None:
+    """Add the subcommand of experiment ``name``."""
+    exp = EXPERIMENTS[name]()
+    p = sub.add_parser(name, help=exp.help)
+    p.add_argument("--preset", default="default",
+                   help=f"starting config: {', '.join(exp.presets)} (default: default)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="a TOML or JSON config (the shape of a run's config.json)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key, e.g. --set search.eta=0.002 (repeatable)")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the resolved config as JSON and exit")
+    for s in exp.shortcuts:
+        p.add_argument(s.flag, dest=_dest(s), type=s.type, default=None,
+                       help=f"{s.help} (= --set {s.key}=...)")
+    p.add_argument("--out", type=Path, default=None, help="results directory")
+    p.add_argument("--force", action="store_true",
+                   help="replace --out if it holds results this tool wrote")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+    add_rerun_flags(p)
+    if name == "synthetic":
+        p.add_argument("--theory", action="store_true",
+                       help="also measure the ℓ threshold against Theorem 1 on 20 fixed "
+                            "systems (5 when --runs < 20): theory/threshold.json")
+    p.set_defaults(func=lambda args: cmd_experiment(exp, args))
+
+
+def _dest(s: Shortcut) -> str:
+    return "short_" + s.flag.lstrip("-").replace("-", "_")
+
+
+def cmd_experiment(exp: Experiment, args: argparse.Namespace) -> int:
+    from hybridpg_mj.experiments.protocol import resolve_config
+    from hybridpg_mj.jsonio import dumps
+
+    shortcuts = {s.key: getattr(args, _dest(s)) for s in exp.shortcuts}
+    config = resolve_config(exp, args.preset, args.config, shortcuts, args.set)
+    if args.print_config:
+        print(dumps(config_document(exp, config), indent=2))
+        return 0
+    out = args.out or exp.default_out(config)
     check_out_dir(out, args.force)
-    progress = Progress(search.M, args.quiet, f"synthetic {config.preset}")
-    try:
-        res = syn.run_synthetic(config, progress)
-    finally:
-        progress.close()
-    theory = None
-    if args.theory:
-        from hybridpg_mj.experiments import theory as th
-
-        # 20 fixed systems; a quick run (--runs below 20) measures the threshold on 5
-        systems = 5 if args.runs is not None and args.runs < 20 else 20
-        t_search = th.threshold_search()
-        if args.iterations is not None:
-            t_search = dataclasses.replace(t_search, M=args.iterations)
-        cfg = th.ThresholdConfig(systems=systems, seed=args.seed, search=t_search)
-        theory_res = th.empirical_threshold(cfg)
-        theory, theory_time = th.threshold_summary(theory_res), theory_res.wall_time
+    theory = _theory_config(config, args) if getattr(args, "theory", False) else None
+    progress = Progress(exp.iterations(config), args.quiet, f"{exp.name} {config.preset}")
     with ResultsDir(out, args.force) as d:
-        summary = syn.write_results(res, d)
+        recorder = _recorder(exp.name, args, d.path, config)
+        callback = progress if recorder is None else _both(progress, recorder)
+        if recorder is not None and recorder.web_url and not args.quiet:
+            print(f"rerun web viewer: {recorder.web_url}", flush=True)
+        try:
+            res = exp.run(config, callback)
+        finally:
+            progress.close()
+        theory_res = None
         if theory is not None:
-            d.file("theory").mkdir()
-            d.json("theory/threshold.json", theory)
-            d.json("theory/timing.json", theory_time)
-        if args.rerun:
-            from hybridpg_mj.record import synthetic_recording
+            from hybridpg_mj.experiments import theory as th
 
-            synthetic_recording(res, summary, syn.config_record(res), d.file("recording.rrd"))
+            theory_res = th.empirical_threshold(theory)
+        summary = exp.report(res, d)
+        if theory_res is not None:
+            from hybridpg_mj.experiments import theory as th
+
+            d.file("theory").mkdir()
+            d.json("theory/config.json", {"experiment": "theory", **to_dict(theory)})
+            d.json("theory/threshold.json", th.threshold_summary(theory_res))
+            d.json("theory/timing.json", theory_res.wall_time)
+        if recorder is not None:
+            _finish(exp.name, recorder, res, summary, config_document(exp, config))
     if not args.quiet:
-        print(syn.summary_table(summary))
-        if theory is not None:
-            print(f"empirical threshold ℓ = {theory['empirical_threshold']:.4g}; Theorem 1 "
-                  f"(constants 1) ℓ = {theory['theoretical_threshold']['theorem']:.3g}; ratio "
-                  f"{theory['ratio_empirical_over_theoretical']['theorem']:.3g}")
-        print(f"results: {out}/  figures: {out}/fig3a_improvement_vs_ell.png, "
-              f"{out}/fig3b_samples_vs_ell.png")
+        print(exp.table(summary, out))
+        if theory_res is not None:
+            from hybridpg_mj.experiments import theory as th
+
+            t = th.threshold_summary(theory_res)
+            print(f"empirical threshold ℓ = {t['empirical_threshold']:.4g}; Theorem 1 "
+                  f"(constants 1) ℓ = {t['theoretical_threshold']['theorem']:.3g}; ratio "
+                  f"{t['ratio_empirical_over_theoretical']['theorem']:.3g}")
+        if exp.name == "synthetic":
+            print(f"results: {out}/  figures: {out}/fig3a_improvement_vs_ell.png, "
+                  f"{out}/fig3b_samples_vs_ell.png (and .pdf)")
     return 0
+
+
+def _both(first, second):
+    def callback(it) -> None:
+        first(it)
+        second(it)
+
+    return callback
+
+
+def _recorder(name: str, args: argparse.Namespace, path: Path, config):
+    """The live recorder the ``--rerun*`` flags ask for (streaming into the results
+    directory being written), or None."""
+    from hybridpg_mj.record import PendulumRecorder, SyntheticRecorder, sinks_from_args
+
+    sinks = sinks_from_args(args, path)
+    if sinks is None:
+        return None
+    cls = PendulumRecorder if name == "pendulum" else SyntheticRecorder
+    return cls.for_config(sinks, config, verdict=to_dict(config.verdict))
+
+
+def _finish(name: str, recorder, res, summary: dict, config: dict) -> None:
+    if name == "pendulum":
+        from hybridpg_mj.experiments import pendulum as pend
+
+        recorder.finish(res, pend.run_records(res), config)
+    else:
+        from hybridpg_mj.experiments import synthetic as syn
+
+        recorder.finish(res, summary, config, syn.run_records(res))
+
+
+def _theory_config(config, args):
+    """Theorem 1's measurement beside a synthetic run: 20 fixed systems (5 for a quick
+    run with fewer than 20 runs), the run's seed and iterations."""
+    from hybridpg_mj.experiments import theory as th
+
+    systems = 5 if config.runs < 20 else 20
+    search = th.threshold_search()
+    if args.short_iterations is not None:
+        search = dataclasses.replace(search, M=args.short_iterations)
+    return th.ThresholdConfig(systems=systems, seed=config.seed, search=search)
+
+
+# ----------------------------------------------------------------------------- landscape
 
 
 def register_landscape(sub) -> None:
@@ -242,7 +228,8 @@ def register_landscape(sub) -> None:
     p.add_argument("--example", type=int, choices=(1, 2), required=True)
     p.add_argument("--out", type=Path, default=None,
                    help="results directory (results/landscape-exampleN)")
-    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    p.add_argument("--force", action="store_true",
+                   help="replace --out if it holds results this tool wrote")
     p.add_argument("--quiet", action="store_true", help="print nothing")
     p.add_argument("--quick", action="store_true", help="coarse grids (for tests)")
     p.add_argument("--rerun", action="store_true", help="also write DIR/recording.rrd")
@@ -263,4 +250,38 @@ def cmd_landscape(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(dumps(summary, indent=2))
         print(f"results: {out}/")
+    return 0
+
+
+# ----------------------------------------------------------------------------- plot
+
+
+def register_plot(sub) -> None:
+    p = sub.add_parser("plot", help="redraw the figures of a finished results directory")
+    p.add_argument("dir", type=Path, help="a directory written by pendulum or synthetic")
+    p.add_argument("--traces", action="store_true",
+                   help="pendulum: draw every run's learning curve too")
+    p.set_defaults(func=cmd_plot)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Redraw from ``config.json``, ``summary.json`` and the Parquet tables only."""
+    d = Path(args.dir)
+    try:
+        kind = json.loads((d / "config.json").read_text()).get("experiment")
+    except (OSError, ValueError):
+        raise InputError(f"{d} is not a results directory (no readable config.json)") from None
+    if kind == "pendulum":
+        from hybridpg_mj.experiments.pendulum_report import write_figures
+
+        if not (d / "iterations.parquet").exists():
+            raise InputError(f"{d} has no iterations.parquet (written by an older version?)")
+        paths = write_figures(d, traces=args.traces)
+    elif kind == "synthetic":
+        from hybridpg_mj.experiments.synthetic_report import write_figures
+
+        paths = write_figures(json.loads((d / "summary.json").read_text()), d)
+    else:
+        raise InputError(f"{d}: plot knows pendulum and synthetic results, not {kind!r}")
+    print("\n".join(str(p) for p in paths))
     return 0

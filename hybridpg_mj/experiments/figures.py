@@ -1,4 +1,9 @@
-"""PNG figures of the experiments (matplotlib, Agg backend: headless)."""
+"""Figure 4 of the pendulum experiment (matplotlib, Agg backend: headless).
+
+The functions take plain arrays (what ``runs.parquet`` / ``iterations.parquet`` and
+``summary.json`` hold), so ``hybridpg plot DIR`` redraws them without simulating.  Every
+figure is saved once per format (PNG and PDF by default).
+"""
 
 from __future__ import annotations
 
@@ -9,9 +14,24 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 COLORS = {"hybrid": "tab:blue", "model_free": "tab:orange"}
 LABELS = {"hybrid": "hybrid (K_0 = K_lin)", "model_free": "model-free (K_0 from box)"}
+FORMATS = ("png", "pdf")
+
+
+def save(fig, stem: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """Save ``fig`` as ``stem.<format>`` for each format (PDFs without a creation date, so
+    the same figure gives the same bytes); close it; return the paths."""
+    paths = []
+    for fmt in formats:
+        path = Path(f"{stem}.{fmt}")
+        meta = {"CreationDate": None} if fmt == "pdf" else {"Software": None}
+        fig.savefig(path, dpi=120, metadata=meta)
+        paths.append(path)
+    plt.close(fig)
+    return paths
 
 
 def _band(values: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, ...]:
@@ -20,16 +40,19 @@ def _band(values: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, ...]:
     return q(0.5), q(lo), q(hi)
 
 
-def learning_curves(path: Path, samples: np.ndarray, cost: np.ndarray, methods: list[str],
-                    c_lin: float, c_star: float, band: tuple[float, float] = (0.1, 0.9)) -> None:
+def learning_curves(stem: Path, samples: np.ndarray, cost: np.ndarray, methods: list[str],
+                    c_lin: float, c_star: float, band: tuple[float, float] = (0.1, 0.9),
+                    traces: bool = False, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     """Figure 4a, two panels against samples, median and 10–90 % band per method:
     C(K_m) / C(K_lin), and the gap still to go, (C(K_m) − C*) / (C(K_lin) − C*).
 
-    A failed run's cost is +inf: it counts in the quantiles and is drawn at the top edge.
+    ``samples``, ``cost``: ``(runs, M + 1)``.  A failed run's cost is +inf: it counts in
+    the quantiles and is drawn at the top edge.  ``traces`` adds every run as a thin line.
     """
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     labels = np.array(methods)
-    curves = {"rel": cost / c_lin, "gap": (cost - c_star) / (c_lin - c_star)}
+    with np.errstate(invalid="ignore"):
+        curves = {"rel": cost / c_lin, "gap": (cost - c_star) / (c_lin - c_star)}
     for ax, key in zip(axes, ("rel", "gap"), strict=True):
         values = curves[key]
         finite = values[np.isfinite(values)]
@@ -39,6 +62,9 @@ def learning_curves(path: Path, samples: np.ndarray, cost: np.ndarray, methods: 
             x = np.median(samples[sel], axis=0)
             med, lo, hi = _band(np.minimum(values[sel], top), *band)
             failed = int(np.sum(~np.isfinite(cost[sel, -1])))
+            if traces:
+                for row_x, row in zip(samples[sel], np.minimum(values[sel], top), strict=True):
+                    ax.plot(row_x, row, color=COLORS.get(method), lw=0.3, alpha=0.35)
             ax.plot(x, med, color=COLORS.get(method),
                     label=f"{LABELS.get(method, method)}, {failed}/{sel.sum()} failed")
             ax.fill_between(x, lo, hi, color=COLORS.get(method), alpha=0.25, linewidth=0)
@@ -57,27 +83,35 @@ def learning_curves(path: Path, samples: np.ndarray, cost: np.ndarray, methods: 
         ax.legend(fontsize=8)
     fig.suptitle(f"learning curves: median and {band[0]:.0%}-{band[1]:.0%} band")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return save(fig, stem, formats)
 
 
-def improvement_histogram(path: Path, improvement: np.ndarray, methods: list[str],
-                          available: float) -> None:
-    """Figure 4b: histogram of the final improvement over LQR; failures are counted aside."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+def improvement_histogram(stem: Path, improvement: np.ndarray, methods: list[str],
+                          available: float, formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """Figure 4b: histogram of the final improvement over LQR, with the failed runs (−∞) as
+    a separate bar on the left, so every run is drawn; integer run counts."""
+    fig, (ax_f, ax) = plt.subplots(1, 2, figsize=(7.4, 4.2), sharey=True,
+                                   gridspec_kw={"width_ratios": [1, 6], "wspace": 0.05})
     labels = np.array(methods)
     finite = improvement[np.isfinite(improvement)]
     lo = min(finite.min(), 0.0) if finite.size else -0.01
-    bins = np.linspace(lo, max(available, finite.max() if finite.size else 0) * 1.05, 40)
-    for method in dict.fromkeys(methods):
+    hi = max(available, finite.max() if finite.size else 0.0) * 1.05 or 0.01
+    bins = np.linspace(lo, hi, 40)
+    order = list(dict.fromkeys(methods))
+    width = 0.8 / max(len(order), 1)
+    for k, method in enumerate(order):
         vals = improvement[labels == method]
         ok = np.isfinite(vals)
         ax.hist(100 * vals[ok], bins=100 * bins, alpha=0.6, color=COLORS.get(method),
-                label=f"{LABELS.get(method, method)}: {int((~ok).sum())}/{len(vals)} failed (−∞)")
+                label=f"{LABELS.get(method, method)}: {int(ok.sum())} of {len(vals)} runs")
+        ax_f.bar(k * width, int((~ok).sum()), width=width, color=COLORS.get(method),
+                 alpha=0.6)
+    ax_f.set_xticks([width * (len(order) - 1) / 2], ["failed\n(−∞)"])
+    ax_f.set_xlim(-width, width * len(order))
     ax.axvline(100 * available, color="tab:green", ls="--", lw=0.8, label="K* (available)")
     ax.set_xlabel("improvement over LQR, (C(K_lin) − C(K_M)) / C(K_lin)  [%]")
-    ax.set_ylabel("runs")
+    ax_f.set_ylabel("runs")
+    ax_f.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.13, top=0.96)
+    return save(fig, stem, formats)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hybridpg_mj.experiments.common import improvement
 from hybridpg_mj.verdict import OUTCOMES, FixedWindows
 
 TOLERANCES = (1e-1, 1e-2, 1e-3, 1e-6)
@@ -41,7 +42,8 @@ def fixed_window_sensitivity(fw: FixedWindows, c_lin: np.ndarray, select: np.nda
     for j, horizon in enumerate(fw.horizons_s):
         for tol in tolerances:
             ok = fw.stabilised(tol)[:, j] & np.isfinite(fw.cost)
-            imp = np.where(ok, (c_lin - fw.cost) / c_lin, -np.inf)
+            with np.errstate(invalid="ignore", divide="ignore"):  # c_lin = inf: K_lin fails
+                imp = np.where(ok, improvement(c_lin, fw.cost), -np.inf)
             rows.append({"rule": f"|x_T| <= {tol:g} |x_0| at T = {horizon:g} s",
                          "T_s": horizon, "tol": tol,
                          "stabilised_rate": float(ok[select].mean()),

@@ -16,14 +16,24 @@ writes the results directory.  ``K*`` is :func:`reference_optimum` on the exact 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import identify_least_squares, linearize, lqr
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.common import (
+    METHODS,
+    check_memory,
+    improvement,
+    timing_record,
+    versions,
+)
 from hybridpg_mj.experiments.outcomes import (
     WINDOWS_S,
     fixed_window_sensitivity,
@@ -42,7 +52,6 @@ from hybridpg_mj.verdict import (
     plant_local_model,
 )
 
-METHODS = ("hybrid", "model_free")
 PAPER_BOX = ((-15.0, 0.0), (0.0, 15.0), (-15.0, 0.0), (0.0, 15.0))
 
 
@@ -126,13 +135,40 @@ class PendulumConfig:
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
+        from hybridpg_mj.plants import PLANTS
+
         check_run_settings(self.runs, self.seed, self.search)
         self.verdict.validate()
+        if self.plant not in PLANTS:
+            raise InputError(f"plant must be one of {', '.join(PLANTS)}, got {self.plant!r}")
         if self.linear_model not in ("fd", "lstsq"):
             raise InputError(f"linear_model must be 'fd' or 'lstsq', got {self.linear_model!r}")
+        for name in ("x0", "q", "r"):
+            if not all(math.isfinite(v) for v in getattr(self, name)):
+                raise InputError(f"{name} has non-finite entries: {list(getattr(self, name))}")
+        if not any(self.x0):
+            raise InputError("x0 is the equilibrium (all zeros): there is nothing to control")
+        if min(self.q) < 0 or min(self.r) <= 0:
+            raise InputError("q must be >= 0 and r > 0 (diagonals of Q and R)")
         for lo, hi in self.box:
-            if not lo <= hi:
-                raise InputError(f"box interval [{lo}, {hi}] is empty")
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise InputError(f"box interval [{lo}, {hi}] is empty or not finite")
+        if not 1 <= self.init_batch <= 1_000_000:
+            raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
+        if not 1 <= self.max_init_draws <= 1_000_000_000:
+            raise InputError(f"max_init_draws must be in [1, 1e9], got {self.max_init_draws}")
+        if self.threads is not None and not 1 <= self.threads <= 256:
+            raise InputError(f"threads must be in [1, 256], got {self.threads}")
+        check_memory("pendulum", 2 * self.runs, self.search.M, len(self.x0) * len(self.r))
+
+
+def preset_config(name: str) -> PendulumConfig:
+    """The full config of preset ``name`` (its search settings, every other default)."""
+    return PendulumConfig(preset=name, search=PRESETS[name]())
+
+
+CONFIG_PRESETS: dict[str, Callable[[], PendulumConfig]] = {
+    name: functools.partial(preset_config, name) for name in PRESETS}
 
 
 @dataclass(frozen=True)
@@ -248,12 +284,6 @@ def run_pendulum(
 # ----------------------------------------------------------------------------- metrics
 
 
-def improvement(c_lin: float, cost: np.ndarray) -> np.ndarray:
-    """``(C(K_lin) − C) / C(K_lin)``; ``−inf`` where the cost is infinite."""
-    cost = np.asarray(cost, dtype=float)
-    return np.where(np.isfinite(cost), (c_lin - cost) / c_lin, -np.inf)
-
-
 def samples_to_fraction(res: PendulumResult, fraction: float = 0.98) -> np.ndarray:
     """``(runs,)`` samples until ``C(K_m)`` first reaches ``fraction`` of ``C_lin − C*``.
 
@@ -355,29 +385,25 @@ def final_windows(res: PendulumResult) -> FixedWindows:
 
 
 def config_record(res: PendulumResult) -> dict:
-    """``config.json``: every setting, the plant, the versions."""
-    import mujoco
-    import scipy
+    """``config.json``: exactly the config (``--config`` takes it back)."""
+    return {"experiment": "pendulum", **to_dict(res.config)}
 
-    import hybridpg_mj
 
+def provenance_record(res: PendulumResult) -> dict:
+    """``provenance.json``: what the run derived (plant, linear model, optimiser) and the
+    versions."""
     return {
         "experiment": "pendulum",
-        **dataclasses.asdict(res.config),
         "plant_description": res.plant,
         "A": res.A,
         "B": res.B,
         "k_star_optimizer": {"iterations": res.optimum.iterations,
                              "grad_norm": res.optimum.grad_norm,
                              "message": res.optimum.message},
-        "versions": {"hybridpg_mj": hybridpg_mj.__version__, "mujoco": mujoco.__version__,
-                     "numpy": np.__version__, "scipy": scipy.__version__},
+        "versions": versions(),
     }
 
 
-def timing_record(res: PendulumResult) -> dict:
+def timing(res: PendulumResult) -> dict:
     """``timing.json``: wall-clock times and env-steps/s of the search (machine dependent)."""
-    sr = res.search
-    steps = int(sr.samples[:, -1].sum() + sr.eval_samples.sum())
-    return {**res.wall_time, "search_env_steps": steps,
-            "search_env_steps_per_s": steps / res.wall_time["search_s"]}
+    return timing_record(res.wall_time, res.search.samples[:, -1], res.search.eval_samples)

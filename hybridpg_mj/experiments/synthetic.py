@@ -54,15 +54,24 @@ Presets (measured at seeds 0 and 1, 10–20 systems per ℓ, M = 200):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import lqr
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.common import (
+    METHODS,
+    check_memory,
+    improvement,
+    iteration_rows,
+    timing_record,
+    versions,
+)
 from hybridpg_mj.experiments.outcomes import (
     WINDOWS_S,
     fixed_window_sensitivity,
@@ -70,9 +79,9 @@ from hybridpg_mj.experiments.outcomes import (
     outcome_counts,
 )
 from hybridpg_mj.experiments.results import check_run_settings, quantile
-from hybridpg_mj.plants.analytic import SyntheticPlant, paper_synthetic_f
-from hybridpg_mj.plants.base import NumpyPlant
+from hybridpg_mj.plants.synthetic import SyntheticFamily
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
+from hybridpg_mj.search.newton import Optima, reference_optima
 from hybridpg_mj.verdict import (
     FixedWindows,
     LocalModel,
@@ -81,80 +90,11 @@ from hybridpg_mj.verdict import (
     measure_remainder,
 )
 
-METHODS = ("hybrid", "model_free")
 N_STATE, N_INPUT = 2, 2
 SPECTRAL_RADIUS = 0.5
 X0_NORM = 2.0
 N_X0 = 2
 Q_DIAG, R_DIAG = 2.0, 1.0
-
-
-# ----------------------------------------------------------------------------- plants
-
-
-class SyntheticFamily(NumpyPlant):
-    """``S`` synthetic systems, row ``i`` being ``x' = A_i x + B_i u + f_i(x)``.
-
-    ``A: (S, n, n)``, ``B: (S, n, p)``, ``ell: (S,)`` and ``f_i(x) = ℓ_i x / (1 − 0.9 sin x)``
-    elementwise.  A simulator of this plant must have exactly ``S`` rows; use
-    :meth:`select` for a plant whose rows are chosen systems.  The transition is
-    elementwise per row (no BLAS), so a system's trajectory does not depend on the
-    batch it is in.
-    """
-
-    dt = 1.0
-
-    def __init__(self, A: np.ndarray, B: np.ndarray, ell: np.ndarray, name: str = "synthetic"):
-        self.A = np.asarray(A, dtype=float)
-        self.B = np.asarray(B, dtype=float)
-        self.ell = np.asarray(ell, dtype=float).reshape(-1)
-        S, n, _ = self.A.shape
-        if self.A.shape != (S, n, n) or self.B.shape[:2] != (S, n) or self.ell.shape != (S,):
-            raise ValueError(f"bad family shapes A {self.A.shape}, B {self.B.shape}, "
-                             f"ell {self.ell.shape}")
-        self.n, self.p = n, self.B.shape[2]
-        self.size = S
-        self.name = name
-        # columns as contiguous (S,) arrays: a[i][j] = A[:, i, j]
-        self._a = [[np.ascontiguousarray(self.A[:, i, j]) for j in range(n)] for i in range(n)]
-        self._b = [[np.ascontiguousarray(self.B[:, i, j]) for j in range(self.p)]
-                   for i in range(n)]
-        self._ell = self.ell[:, None]
-
-    def select(self, ids: np.ndarray) -> SyntheticFamily:
-        """The family whose row ``k`` is system ``ids[k]``."""
-        ids = np.asarray(ids, dtype=int)
-        return SyntheticFamily(self.A[ids], self.B[ids], self.ell[ids], self.name)
-
-    def member(self, i: int) -> SyntheticPlant:
-        """System ``i`` as a plain :class:`SyntheticPlant`."""
-        return SyntheticPlant(self.A[i], self.B[i], paper_synthetic_f(float(self.ell[i])),
-                              name=f"{self.name}[{i}]")
-
-    def transition(
-        self, X: np.ndarray, U: np.ndarray, rows: np.ndarray | None = None
-    ) -> np.ndarray:
-        a, b, ell = self._a, self._b, self._ell
-        if rows is not None:
-            a = [[c[rows] for c in row] for row in a]
-            b = [[c[rows] for c in row] for row in b]
-            ell = ell[rows]
-        if X.shape[0] != ell.shape[0]:
-            raise ValueError(f"the family has {ell.shape[0]} rows here, X has {X.shape[0]}")
-        out = np.empty_like(X)
-        for i in range(self.n):
-            lin = a[i][0] * X[:, 0]
-            for j in range(1, self.n):
-                lin = lin + a[i][j] * X[:, j]
-            inp = b[i][0] * U[:, 0]
-            for j in range(1, self.p):
-                inp = inp + b[i][j] * U[:, j]
-            out[:, i] = lin + inp
-        return out + ell * X / (1.0 - 0.9 * np.sin(X))
-
-    def describe(self) -> dict:
-        return {**super().describe(), "systems": self.size,
-                "f": "ell * x / (1 - 0.9 sin x), elementwise"}
 
 
 # ----------------------------------------------------------------------------- generator
@@ -229,19 +169,6 @@ def lqr_gains(systems: Systems) -> np.ndarray:
 # ----------------------------------------------------------------------------- reference
 
 
-@dataclass(frozen=True)
-class Optima:
-    """Per-system reference optima: ``K (S, p, n)``, ``cost (S,)``, gradient norms ``(S,)``,
-    Newton iterations used ``(S,)``; ``cost = inf`` where the start was not stabilising."""
-
-    K: np.ndarray
-    cost: np.ndarray
-    grad_norm: np.ndarray
-    iterations: np.ndarray
-    hessian_min: np.ndarray
-    """``(S,)`` smallest eigenvalue of the last finite-difference Hessian (> 0: a minimum)."""
-
-
 def local_model(family: SyntheticFamily, rng: np.random.Generator,
                 safety: float = 4.0) -> LocalModel:
     """The verdict's model of every system: the true linearisation ``(A + ℓ I, B)`` at the
@@ -268,84 +195,6 @@ def system_problem(systems: Systems, model: LocalModel, verdict: VerdictConfig,
 def remainder_generator(seed: int) -> np.random.Generator:
     """The generator of the remainder measurement's directions, ``spawn_key (3,)``."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(3,)))
-
-
-def reference_optima(problem: Problem, K0: np.ndarray, h: float = 1e-4, gtol: float = 1e-7,
-                     max_iter: int = 50) -> Optima:
-    """Damped Newton on every system's exact cost ``problem.exact_cost``, all in one batch
-    (``problem`` has one run per system).
-
-    Gradient and Hessian by central differences of step ``h`` (``1 + 2d²`` costs per
-    system per iteration, ``d = p n``); the step solves ``(H + λ I) s = g`` with ``λ``
-    raised until ``H + λ I`` is positive definite and the cost decreases
-    (Levenberg–Marquardt).  Deterministic.  ``K0: (S, p, n)``, one start per system.
-    """
-    S, p, n = K0.shape
-    d = p * n
-    ids = np.arange(S)
-    E = np.eye(d)
-    # stencil: 0, ±h e_i, and ±h e_i ± h e_j (i < j)
-    offs = [np.zeros(d)] + [s * h * E[i] for i in range(d) for s in (1, -1)]
-    pairs = [(i, j) for i in range(d) for j in range(i + 1, d)]
-    offs += [h * (si * E[i] + sj * E[j]) for i, j in pairs for si in (1, -1) for sj in (1, -1)]
-    offs = np.array(offs)  # (P, d)
-    P = len(offs)
-    K = K0.reshape(S, d).copy()
-    cost = problem.exact_cost(ids, K.reshape(S, p, n))
-    lam = np.full(S, 1e-6)
-    gnorm = np.full(S, np.inf)
-    iters = np.zeros(S, dtype=int)
-    hmin = np.full(S, np.nan)
-    active = np.isfinite(cost)
-    with np.errstate(invalid="ignore", over="ignore"):
-        for _ in range(max_iter):
-            act = np.flatnonzero(active)
-            if act.size == 0:
-                break
-            pts = K[act, None] + offs[None]  # (a, P, d)
-            c = problem.exact_cost(np.repeat(act, P), pts.reshape(-1, p, n)).reshape(len(act), P)
-            c0 = c[:, 0]
-            cp, cm = c[:, 1:2 * d + 1:2], c[:, 2:2 * d + 1:2]
-            g = (cp - cm) / (2 * h)
-            H = np.empty((len(act), d, d))
-            H[:, range(d), range(d)] = (cp - 2 * c0[:, None] + cm) / h**2
-            q = c[:, 2 * d + 1:].reshape(len(act), len(pairs), 4)
-            hij = (q[..., 0] - q[..., 1] - q[..., 2] + q[..., 3]) / (4 * h**2)
-            for k, (i, j) in enumerate(pairs):
-                H[:, i, j] = H[:, j, i] = hij[:, k]
-            ok = np.all(np.isfinite(c), axis=1)
-            gnorm[act] = np.where(ok, np.linalg.norm(g, axis=1), np.inf)
-            done = ok & (gnorm[act] < gtol)
-            active[act[done | ~ok]] = False
-            sel = ok & ~done
-            act, g, H = act[sel], g[sel], H[sel]
-            if act.size == 0:
-                break
-            iters[act] += 1
-            # step with λ raised until H + λI is PD and the cost decreases
-            trial_done = np.zeros(len(act), dtype=bool)
-            for _ in range(30):
-                todo = np.flatnonzero(~trial_done)
-                if todo.size == 0:
-                    break
-                w, V = np.linalg.eigh(H[todo])  # (t, d), (t, d, d)
-                scale = np.maximum(np.abs(w).max(axis=1), 1e-12)
-                lam[act[todo]] = np.maximum(lam[act[todo]], -w.min(axis=1) + 1e-8 * scale)
-                inv = 1.0 / (w + lam[act[todo], None])  # > 0: (H + λI)⁻¹ in H's eigenbasis
-                step = np.einsum("tij,tj,tkj,tk->ti", V, inv, V, g[todo])
-                newK = K[act[todo]] - step
-                newc = problem.exact_cost(act[todo], newK.reshape(-1, p, n))
-                better = np.isfinite(newc) & (newc < cost[act[todo]])
-                acc = todo[better]
-                K[act[acc]], cost[act[acc]] = newK[better], newc[better]
-                lam[act[acc]] = np.maximum(lam[act[acc]] / 10, 1e-9)
-                lam[act[todo[~better]]] *= 10
-                trial_done[acc] = True
-            stuck = ~trial_done
-            active[act[stuck]] = False  # no decrease found: at the optimum up to rounding
-            hmin[act] = np.linalg.eigvalsh(H)[:, 0]
-    return Optima(K=K.reshape(S, p, n), cost=cost, grad_norm=gnorm, iterations=iters,
-                  hessian_min=hmin)
 
 
 # ----------------------------------------------------------------------------- config
@@ -411,6 +260,19 @@ class SyntheticConfig:
         if self.search.estimator != "one_point" and self.search.orthogonal \
                 and self.search.J > N_STATE * N_INPUT:
             raise InputError(f"orthogonal directions need J <= {N_STATE * N_INPUT}")
+        if self.threads is not None and not 1 <= self.threads <= 256:
+            raise InputError(f"threads must be in [1, 256], got {self.threads}")
+        check_memory("synthetic", 2 * self.runs * len(self.ells), self.search.M,
+                     N_STATE * N_INPUT)
+
+
+def preset_config(name: str) -> SyntheticConfig:
+    """The full config of preset ``name`` (its search settings, every other default)."""
+    return SyntheticConfig(preset=name, search=PRESETS[name]())
+
+
+CONFIG_PRESETS: dict[str, Callable[[], SyntheticConfig]] = {
+    name: functools.partial(preset_config, name) for name in PRESETS}
 
 
 @dataclass(frozen=True)
@@ -486,18 +348,6 @@ def run_synthetic(
 
 
 # ----------------------------------------------------------------------------- metrics
-
-
-def improvement(c_lin: np.ndarray, cost: np.ndarray) -> np.ndarray:
-    """``(C(K_lin) − C) / C(K_lin)`` elementwise; ``−inf`` where ``C`` is infinite.
-
-    Where ``C(K_lin)`` is infinite (LQR does not stabilise the nonlinear system from the
-    support) and ``C`` finite, the value is the limit 1 of the ratio."""
-    c_lin = np.asarray(c_lin, dtype=float)
-    cost = np.asarray(cost, dtype=float)
-    with np.errstate(invalid="ignore"):
-        out = np.where(np.isfinite(c_lin), (c_lin - cost) / c_lin, 1.0)
-    return np.where(np.isfinite(cost), out, -np.inf)
 
 
 def run_improvement(res: SyntheticResult) -> np.ndarray:
@@ -663,14 +513,14 @@ def run_records(res: SyntheticResult) -> list[dict]:
 
 
 def config_record(res: SyntheticResult) -> dict:
-    """``config.json``: every setting, the generator, the versions."""
-    import scipy
+    """``config.json``: exactly the config (``--config`` takes it back)."""
+    return {"experiment": "synthetic", **to_dict(res.config)}
 
-    import hybridpg_mj
 
+def provenance_record(res: SyntheticResult) -> dict:
+    """``provenance.json``: the generator, the reference optimiser, the versions."""
     return {
         "experiment": "synthetic",
-        **dataclasses.asdict(res.config),
         "generator": {"n": N_STATE, "p": N_INPUT, "A": "N(0,1) entries, scaled to spectral "
                       f"radius {SPECTRAL_RADIUS}", "B": "N(0,1) entries",
                       "x0s": f"{N_X0} states, N(0, I) scaled to norm {X0_NORM}",
@@ -679,139 +529,19 @@ def config_record(res: SyntheticResult) -> dict:
                       "draw_order": "A, B, x0s from SeedSequence(seed, (0, ell_index, repeat))"},
         "plant_description": res.systems.family().describe(),
         "reference": "damped Newton on the exact cost over verdict.horizon_s, from K_lin "
-                     "and from 0; "
-                     "c_ref = min(both, every C(K_m) of both runs)",
-        "versions": {"hybridpg_mj": hybridpg_mj.__version__, "numpy": np.__version__,
-                     "scipy": scipy.__version__},
+                     "and from 0; c_ref = min(both, every C(K_m) of both runs)",
+        "versions": versions(),
     }
 
 
-def timing_record(res: SyntheticResult) -> dict:
+def timing(res: SyntheticResult) -> dict:
     """``timing.json``: wall-clock times and env-steps/s of the search (machine dependent)."""
-    sr = res.search
-    steps = int(sr.samples[:, -1].sum() + sr.eval_samples.sum())
-    return {**res.wall_time, "search_env_steps": steps,
-            "search_env_steps_per_s": steps / max(res.wall_time["search_s"], 1e-9)}
+    return timing_record(res.wall_time, res.search.samples[:, -1], res.search.eval_samples)
 
 
-# ----------------------------------------------------------------------------- figures
 
 
-def write_figures(res: SyntheticResult, dir_path: Path) -> list[Path]:
-    """``fig3a_improvement_vs_ell.png`` and ``fig3b_samples_vs_ell.png`` in ``dir_path``.
-
-    Median lines with 25–75 % bands.  −∞ improvements (failed runs) are drawn at the bottom
-    edge, ∞ samples at the top edge; the samples axis is log above 10³ (symlog, so that a
-    hybrid run that needs 0 samples is drawn at 0).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hybridpg_mj.experiments.figures import COLORS
-
-    labels = {"hybrid": "hybrid (K_0 = K_lin)", "model_free": "model-free (K_0 = 0)"}
-    dir_path = Path(dir_path)
-    s = summary(res)
-    ells = np.array(s["ells"])
-    out = []
-
-    def series(method: str, key: str) -> np.ndarray:
-        return np.array([np.nan if row[key] is None else row[key]
-                         for row in s["methods"][method]], dtype=float)
-
-    def col(method: str, prefix: str) -> tuple[np.ndarray, ...]:
-        return tuple(series(method, f"{prefix}_{q}") for q in ("median", "p25", "p75"))
-
-    # (a) improvement, percent
-    imp = {m: [100 * v for v in col(m, "improvement")] for m in METHODS}
-    avail = np.array([100 * (np.nan if r["available_improvement_median"] is None
-                             else r["available_improvement_median"]) for r in s["systems"]])
-    finite = np.concatenate([v[np.isfinite(v)] for m in METHODS for v in imp[m]]
-                            + [avail[np.isfinite(avail)], [0.0]])
-    lo, hi = finite.min(), finite.max()
-    pad = 0.08 * (hi - lo or 1.0)
-    bottom, top = lo - pad, hi + pad
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for m in METHODS:
-        med, p25, p75 = (np.clip(v, bottom, top) for v in imp[m])
-        failed = [round(100 * (1 - r["stabilised_rate"])) for r in s["methods"][m]]
-        ax.plot(ells, med, "o-", color=COLORS[m],
-                label=f"{labels[m]}; failed {min(failed)}-{max(failed)} %")
-        ax.fill_between(ells, p25, p75, color=COLORS[m], alpha=0.25, linewidth=0)
-    ax.plot(ells, np.clip(avail, bottom, top), "--", color="tab:green", lw=0.9,
-            label="available (C_lin − C_ref) / C_lin, median")
-    ax.axhline(0.0, color="k", lw=0.8, ls=":")
-    ax.set_ylim(bottom, top)
-    ax.set_xlabel("ℓ  (f(x) = ℓ x / (1 − 0.9 sin x))")
-    ax.set_ylabel("improvement over LQR [%]  (−∞ at the bottom)")
-    ax.set_title(f"final cost vs ℓ ({s['runs']} systems per ℓ, preset {s['preset']})")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = dir_path / "fig3a_improvement_vs_ell.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    out.append(path)
-
-    # (b) samples to converge
-    smp = {m: col(m, "samples") for m in METHODS}
-    finite = np.concatenate([v[np.isfinite(v)] for m in METHODS for v in smp[m]] + [[1e3]])
-    top = 10 ** np.ceil(np.log10(max(finite.max(), s["sample_budget"]) * 1.5))
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for m in METHODS:
-        med, p25, p75 = (np.where(np.isfinite(v), v, top) for v in smp[m])
-        ax.plot(ells, med, "o-", color=COLORS[m], label=labels[m])
-        ax.fill_between(ells, p25, p75, color=COLORS[m], alpha=0.25, linewidth=0)
-    ax.axhline(s["sample_budget"], color="k", lw=0.8, ls=":", label="budget (M iterations)")
-    ax.set_yscale("symlog", linthresh=1e3, linscale=0.3)
-    ax.set_ylim(0, top * 1.05)
-    ax.set_yticks([0] + [10.0**k for k in range(3, int(np.log10(top)) + 1)])
-    ax.set_xlabel("ℓ")
-    ax.set_ylabel(f"samples to {100 * s['converge_fraction']:g} % of C_lin − C_ref  "
-                  "(∞ at the top)")
-    ax.set_title("sample complexity: median and 25–75 % band")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = dir_path / "fig3b_samples_vs_ell.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    out.append(path)
-    return out
-
-
-def write_results(res: SyntheticResult, d) -> dict:
-    """Write every result file into an open :class:`~hybridpg_mj.experiments.results.ResultsDir`
-    ``d``; return the summary."""
-    s = summary(res)
-    d.json("config.json", config_record(res))
-    d.jsonl("runs.jsonl", run_records(res))
-    d.json("summary.json", s)
-    d.json("timing.json", timing_record(res))
-    write_figures(res, d.file("."))
-    return s
-
-
-def summary_table(s: dict) -> str:
-    """A short text table of a summary (what the CLI prints)."""
-
-    def pct(x) -> str:
-        return "   -inf" if x is None or not np.isfinite(x) else f"{100 * x:6.2f}%"
-
-    def num(x) -> str:
-        return "    inf" if x is None or not np.isfinite(x) else f"{x:7.0f}"
-
-    lines = [f"synthetic, preset {s['preset']}, {s['runs']} systems per ell, seed {s['seed']}, "
-             f"converged = {100 * s['converge_fraction']:g} % of C_lin - C_ref reached",
-             f"{'ell':>7} {'avail':>7} | " + " | ".join(
-                 f"{m:^37}" for m in METHODS),
-             f"{'':>7} {'':>7} | " + " | ".join(
-                 f"{'impr med [p25, p75]':>26} {'stab':>4} {'samp':>7}" for _ in METHODS)]
-    for k, ell in enumerate(s["ells"]):
-        row = f"{ell:7.4f} {pct(s['systems'][k]['available_improvement_median'])} | "
-        row += " | ".join(
-            f"{pct(r['improvement_median'])} [{pct(r['improvement_p25'])}, "
-            f"{pct(r['improvement_p75'])}] {r['stabilised_rate']:4.0%} {num(r['samples_median'])}"
-            for r in (s["methods"][m][k] for m in METHODS))
-        lines.append(row)
-    return "\n".join(lines)
+def synthetic_iteration_rows(res: SyntheticResult) -> list[dict]:
+    """``iterations.parquet`` rows, with each run's system and ℓ."""
+    return iteration_rows(res.methods, res.search,
+                          {"system": res.run_system, "ell": res.systems.ell[res.run_system]})

@@ -1,28 +1,41 @@
 """The pendulum experiment's Rerun recording (``hybridpg pendulum --rerun``).
 
-Entity tree:
+Live (:class:`PendulumRecorder` as the search callback) or after the fact
+(:func:`pendulum_recording`); both write the same entities:
 
-* ``config``: every setting and version (markdown JSON);
-* ``runs/{method}/{run}/K`` (p·n series), ``cost``, ``grad_norm``, ``samples`` on the
-  ``iteration`` timeline; ``runs/{method}/{run}/outcome``: stabilised or why it failed;
-* ``summary/{method}/{median,p10,p90}``: C(K_m) / C(K_lin) across runs, per iteration;
-* ``cartpole/{lqr,hybrid,model_free}``: 3-D cart-pole (track, cart box, pole) of the
-  closed loop from x0 under K_lin and the median final gains, on the ``sim_time``
-  timeline at the plant's time step; ``.../x`` and ``.../u`` plot the state and input.
+* ``runs/{method}/cost``, ``grad_norm``, ``samples``, ``K/{i}_{j}`` (one series per run,
+  ``run i`` as in ``runs.jsonl``) and ``outcomes/{method}`` on the ``iteration`` and
+  ``samples`` timelines, logged as the search goes (see :mod:`hybridpg_mj.record.live`);
+  ``runs/{method}/outcome``: a table of each run's outcome class and failure;
+* at the end: ``summary/{method}/{median,p10,p90}``: C(K_m)/C(K_lin) across runs, and
+  ``summary/k_star``; ``cartpole/{lqr,hybrid,model_free}``: a 3-D cart-pole (track, cart,
+  pole) of the closed loop from x0 under K_lin and the median final gains on ``sim_time``
+  at the plant's step, with the pole tip's whole path drawn static (``.../tip_path``, so
+  the 3-D view shows something on any timeline); ``.../x`` and ``.../u``: state and input.
+
+The blueprint opens on the ``iteration`` timeline, on a tab with the learning curves and
+the K iterates; the 3-D animation is on a second tab (switch the timeline to ``sim_time``
+there: a Rerun 0.41 view cannot pick its own timeline, rerun-io/rerun#6828).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
 from hybridpg_mj.plants import make_plant
-from hybridpg_mj.record.common import finite_or_nan, log_config, open_recording, send_series
+from hybridpg_mj.record.common import finite_or_nan, outcome_of, send_series
+from hybridpg_mj.record.live import LiveRecorder
+from hybridpg_mj.record.sinks import RerunSinks, TeeStream
 from hybridpg_mj.rollout import evaluate
 
+METHODS = ("hybrid", "model_free")
+METHOD_COLOURS = {"hybrid": [0, 114, 178], "model_free": [240, 228, 66]}  # blue, yellow
 STATE_NAMES = ["y [m]", "phi [rad]", "y_dot [m/s]", "phi_dot [rad/s]"]
 POLE_LENGTH = 0.6  # drawn pole: pivot to tip, m (centre of mass at l = 0.3 m)
 ANIMATION_STEPS = 400  # 20 s at tau = 0.05 s
@@ -35,43 +48,164 @@ def median_run(cost: np.ndarray, sel: np.ndarray) -> int:
     return int(order[(len(order) - 1) // 2])
 
 
-def _log_runs(rec: rr.RecordingStream, res, records: list[dict]) -> None:
-    sr = res.search
+def blueprint(methods: tuple[str, ...] = METHODS) -> rrb.Blueprint:
+    """Tab 1 (open, timeline ``iteration``; switch to ``samples`` for Figure 4a's axis):
+    learning curves, per-run cost and K iterates, outcome counts, the palette.  Tab 2: the
+    closed loop in 3-D with x(t), u(t) (timeline ``sim_time``)."""
+    search = rrb.Horizontal(
+        rrb.Vertical(
+            rrb.TimeSeriesView(origin="summary",
+                               name="C(K_m)/C(K_lin): median, 10-90 % of runs, K*"),
+            rrb.Tabs(*[rrb.TimeSeriesView(origin=f"runs/{m}", contents="$origin/cost",
+                                          name=f"C(K_m) per run: {m}") for m in methods],
+                     active_tab=0),
+        ),
+        rrb.Vertical(
+            rrb.Tabs(*[rrb.TimeSeriesView(origin=f"runs/{m}/K", name=f"K_m per run: {m}")
+                       for m in methods], active_tab=0),
+            rrb.Tabs(
+                rrb.TimeSeriesView(origin="outcomes", name="runs per outcome class"),
+                *[rrb.TimeSeriesView(origin=f"runs/{m}", contents="$origin/grad_norm",
+                                     name=f"|grad|: {m}") for m in methods],
+                rrb.TimeSeriesView(origin="runs", contents="$origin/*/samples",
+                                   name="samples"),
+                rrb.TextDocumentView(origin="legend", name="colours"),
+                *[rrb.TextDocumentView(origin=f"runs/{m}/outcome", name=f"outcomes: {m}")
+                  for m in methods],
+                active_tab=0,
+            ),
+        ),
+        column_shares=[1, 1], name="search (timeline: iteration or samples)",
+    )
+    closed_loop = rrb.Horizontal(
+        rrb.Spatial3DView(origin="cartpole", name="closed loop from x0 (LQR, hybrid, "
+                          "model-free, front to back)",
+                          contents=["+ $origin/**", "- $origin/*/x", "- $origin/*/u"]),
+        rrb.Tabs(*[rrb.TimeSeriesView(origin=f"cartpole/{k}", name=f"x(t), u(t): {k}")
+                   for k in ("lqr", *methods)]),
+        column_shares=[1, 1], name="closed loop (timeline: sim_time)",
+    )
+    return rrb.Blueprint(
+        rrb.Tabs(search, closed_loop, active_tab=0),
+        rrb.TimePanel(timeline="iteration", state="expanded"),
+        collapse_panels=False,
+    )
+
+
+class PendulumRecorder(LiveRecorder):
+    """The live recording of one pendulum experiment (``2 · runs`` runs, hybrid first)."""
+
+    def __init__(self, sinks: RerunSinks, config: dict, runs: int, *, plant: str,
+                 preset: str, verdict: dict | None = None):
+        groups = [METHODS[0]] * runs + [METHODS[1]] * runs
+        seed = config.get("seed")
+        super().__init__(
+            sinks, config, application_id=f"hybridpg_pendulum_{plant}_{preset}",
+            groups=groups, verdict=verdict, blueprint=blueprint(),
+            recording_name=f"pendulum {plant} {preset}, {runs} + {runs} runs"
+                           + ("" if seed is None else f", seed {seed}"))
+
+    @classmethod
+    def for_config(cls, sinks: RerunSinks, config, verdict: dict | None = None):
+        """From a ``PendulumConfig`` (before the run: ``config.json`` comes at ``finish``)."""
+        cfg = {"experiment": "pendulum", **dataclasses.asdict(config)}
+        return cls(sinks, cfg, config.runs, plant=config.plant, preset=config.preset,
+                   verdict=verdict)
+
+    def finish(self, res, records: list[dict], config: dict | None = None) -> None:
+        """Log what only the end knows (outcome colours, learning-curve bands, 3-D
+        animation), re-send ``config`` (``config.json``) if given, and close."""
+        if config is not None:
+            self.send_config(config)
+        replay(self, res.search, records)
+        sr = res.search
+        p, n = sr.K.shape[2:]
+        self.set_classes([outcome_of(r) for r in records], p, n)
+        _log_outcome_tables(self.rec, self.members, records)
+        _log_summary(self.rec, res)
+        _log_animation(self.rec, res)
+        super().finish()
+
+
+def replay(recorder: LiveRecorder, sr, records: list[dict] | None = None) -> None:
+    """Feed the recorder the iterations of a finished search it has not seen yet."""
     M1 = sr.cost.shape[1]
-    it = np.arange(M1)
-    p, n = sr.K.shape[2:]
-    names = [f"K[{i},{j}]" for i in range(p) for j in range(n)]
-    for i, rec_i in enumerate(records):
-        base = f"runs/{rec_i['method']}/{i}"
-        send_series(rec, f"{base}/K", "iteration", it, sr.K[i].reshape(M1, p * n), names)
-        send_series(rec, f"{base}/cost", "iteration", it, finite_or_nan(sr.cost[i]))
-        send_series(rec, f"{base}/grad_norm", "iteration", it, finite_or_nan(sr.grad_norm[i]))
-        send_series(rec, f"{base}/samples", "iteration", it, sr.samples[i])
-        text = ("stabilised" if rec_i["stabilised"]
-                else f"FAILED at iteration {rec_i['failed_at']}: {rec_i['failure']}")
-        rec.log(f"{base}/outcome", rr.TextDocument(text), static=True)
+    curves = None
+    if records and all("outcome_curve" in r for r in records):
+        curves = np.array([r["outcome_curve"] for r in records], dtype=object)
+    for m in range(recorder.iterations, M1):
+        active = (sr.failed_at < 0) | (m < sr.failed_at)
+        it = SimpleNamespace(m=m, K=sr.K[:, m], cost=sr.cost[:, m],
+                             grad_norm=sr.grad_norm[:, m], samples=sr.samples[:, m],
+                             active=active)
+        if curves is not None:
+            it.outcome = [str(c) for c in curves[:, m]]
+        recorder(it)
 
 
-def _log_summary(rec: rr.RecordingStream, res) -> None:
+def _log_outcome_tables(rec: TeeStream, members: dict, records: list[dict]) -> None:
+    for g, idx in members.items():
+        rows = []
+        for i in idx:
+            r = records[i]
+            why = "" if r.get("stabilised") else f"at iteration {r['failed_at']}: {r['failure']}"
+            rows.append(f"| {r['run']} | {outcome_of(r)} | {why} |")
+        text = "| run | outcome | failure |\n|---|---|---|\n" + "\n".join(rows)
+        rec.log(f"runs/{g}/outcome", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN),
+                static=True)
+
+
+def _log_summary(rec: TeeStream, res) -> None:
     sr = res.search
     it = np.arange(sr.cost.shape[1])
     labels = np.array(res.methods)
     for method in dict.fromkeys(res.methods):
-        rel = sr.cost[labels == method] / res.c_lin
+        sel = labels == method
+        rel = sr.cost[sel] / res.c_lin
+        samples = {"samples": sr.samples[sel].max(axis=0)}
+        colour = METHOD_COLOURS.get(method, [200, 200, 200])
         for name, q in (("median", 0.5), ("p10", 0.1), ("p90", 0.9)):
             values = np.quantile(rel, q, axis=0, method="inverted_cdf")
-            send_series(rec, f"summary/{method}/{name}", "iteration", it, finite_or_nan(values))
+            path = f"summary/{method}/{name}"
+            rec.log(path, rr.SeriesLines(names=[f"{method} {name}"], colors=[colour],
+                                         widths=[2.5 if name == "median" else 1.0]),
+                    static=True)
+            send_series(rec, path, "iteration", it, finite_or_nan(values), extra=samples)
+    rec.log("summary/k_star", rr.SeriesLines(names=["C(K*)/C(K_lin)"], colors=[[0, 200, 0]]),
+            static=True)
     send_series(rec, "summary/k_star", "iteration", it,
-                np.full(len(it), res.optimum.cost / res.c_lin))
+                np.full(len(it), res.optimum.cost / res.c_lin),
+                extra={"samples": sr.samples.max(axis=0)})
 
 
-def _log_cartpole(rec: rr.RecordingStream, label: str, X: np.ndarray, U: np.ndarray,
+def _log_animation(rec: TeeStream, res) -> None:
+    cfg = res.config
+    sr = res.search
+    labels = np.array(res.methods)
+    gains = {"lqr": res.k_lin}
+    for method in dict.fromkeys(res.methods):
+        gains[method] = sr.K[median_run(sr.cost[:, -1], labels == method), -1]
+    plant = make_plant(cfg.plant)
+    K = np.stack(list(gains.values()))
+    roll = evaluate(plant, K, np.array(cfg.x0), ANIMATION_STEPS, np.diag(cfg.q),
+                    np.diag(cfg.r), trajectories=True)
+    for k, label in enumerate(gains):
+        _log_cartpole(rec, label, roll.X[k], roll.U[k], plant.dt, offset=0.5 * k)
+
+
+def _log_cartpole(rec: TeeStream, label: str, X: np.ndarray, U: np.ndarray,
                   dt: float, offset: float) -> None:
     base = f"cartpole/{label}"
+    X = np.where(np.isfinite(X), X, 0.0)
     t = dt * np.arange(len(X))
     rec.log(base, rr.Transform3D(translation=[0.0, offset, 0.0]), static=True)
     rec.log(f"{base}/track", rr.LineStrips3D([[[-3.0, 0.0, 0.0], [3.0, 0.0, 0.0]]],
                                              colors=[[128, 128, 128]]), static=True)
+    # the hinge axis is -y: the tip of a pole at angle phi is (y - L sin phi, 0, L cos phi)
+    tip = np.stack([X[:, 0] - POLE_LENGTH * np.sin(X[:, 1]), np.zeros(len(X)),
+                    POLE_LENGTH * np.cos(X[:, 1])], 1)
+    rec.log(f"{base}/tip_path", rr.LineStrips3D([tip], colors=[[230, 130, 30, 110]],
+                                                radii=0.004), static=True)
     rec.log(f"{base}/cart/body", rr.Boxes3D(half_sizes=[[0.1, 0.05, 0.04]],
                                             colors=[[50, 100, 200]]), static=True)
     rec.log(f"{base}/cart/pole/rod", rr.LineStrips3D([[[0, 0, 0], [0, 0, POLE_LENGTH]]],
@@ -82,7 +216,7 @@ def _log_cartpole(rec: rr.RecordingStream, label: str, X: np.ndarray, U: np.ndar
     trans[:, 0] = X[:, 0]
     rec.send_columns(f"{base}/cart", indexes=time,
                      columns=rr.Transform3D.columns(translation=trans))
-    # the hinge axis is -y: a rotation by phi about -y is the quaternion (0, -sin, 0, cos)
+    # a rotation by phi about -y is the quaternion (0, -sin, 0, cos) of phi / 2
     half = X[:, 1] / 2
     quat = np.stack([np.zeros_like(half), -np.sin(half), np.zeros_like(half), np.cos(half)], 1)
     rec.send_columns(f"{base}/cart/pole", indexes=time,
@@ -91,55 +225,11 @@ def _log_cartpole(rec: rr.RecordingStream, label: str, X: np.ndarray, U: np.ndar
     send_series(rec, f"{base}/u", "sim_time", t, U, ["F [N]"], duration=True)
 
 
-def blueprint() -> rrb.Blueprint:
-    """Default layout: animation and signals left; learning curves, per-run series (one
-    quantity per tab, so the scales do not mix) and the config right.  The time panel
-    starts on ``sim_time`` so the animation plays; switch to ``iteration`` for the search."""
-    per_run = [
-        rrb.TimeSeriesView(origin="runs", contents=f"$origin/{method}/*/{what}",
-                           name=f"{what}: {method}")
-        for what in ("K", "cost") for method in ("hybrid", "model_free")
-    ] + [rrb.TimeSeriesView(origin="runs", contents=f"$origin/*/*/{what}", name=what)
-         for what in ("grad_norm", "samples")]
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial3DView(origin="cartpole", name="closed loop from x0 (LQR, hybrid, "
-                                  "model-free, front to back)",
-                                  contents=["+ $origin/**", "- $origin/*/x", "- $origin/*/u"]),
-                rrb.Tabs(*[rrb.TimeSeriesView(origin=f"cartpole/{k}", name=f"x(t), u(t): {k}")
-                           for k in ("lqr", "hybrid", "model_free")]),
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="summary", name="C(K_m)/C(K_lin): median, 10-90 %"),
-                rrb.Tabs(*per_run),
-                rrb.TextDocumentView(origin="config", name="config"),
-            ),
-            column_shares=[1, 1],
-        ),
-        rrb.TimePanel(timeline="sim_time"),
-        collapse_panels=False,
-    )
-
-
 def pendulum_recording(res, records: list[dict], path: Path, config: dict | None = None) -> None:
     """Write the whole recording of a finished pendulum experiment to ``path``."""
     cfg = res.config
-    rec = open_recording(f"hybridpg_pendulum_{cfg.plant}_{cfg.preset}", path)
-    rec.send_blueprint(blueprint())
-    log_config(rec, config if config is not None else {"config": cfg})
-    _log_runs(rec, res, records)
-    _log_summary(rec, res)
-    sr = res.search
-    labels = np.array(res.methods)
-    gains = {"lqr": res.k_lin}
-    for method in ("hybrid", "model_free"):
-        gains[method] = sr.K[median_run(sr.cost[:, -1], labels == method), -1]
-    plant = make_plant(cfg.plant)
-    K = np.stack(list(gains.values()))
-    roll = evaluate(plant, K, np.array(cfg.x0), ANIMATION_STEPS, np.diag(cfg.q),
-                    np.diag(cfg.r), trajectories=True)
-    for k, label in enumerate(gains):
-        _log_cartpole(rec, label, roll.X[k], roll.U[k], plant.dt, offset=0.5 * k)
-    rec.flush()
-    rec.disconnect()
+    config = config if config is not None else {"experiment": "pendulum",
+                                                **dataclasses.asdict(cfg)}
+    recorder = PendulumRecorder(RerunSinks(file=Path(path)), config, cfg.runs,
+                                plant=cfg.plant, preset=cfg.preset)
+    recorder.finish(res, records, config)

@@ -63,8 +63,8 @@ class SearchConfig:
     """Draw the J directions as a random orthonormal frame (J <= d)."""
     top: int = 0
     """ARS: directions kept (0 means all J)."""
-    max_step: float = float("inf")
-    """Clip the Frobenius norm of each update to this (inf: no clipping)."""
+    max_step: float | None = None
+    """Clip the Frobenius norm of each update to this (None: no clipping)."""
     beta: float = 0.9
     """Momentum: decay of the heavy-ball velocity."""
     adam_betas: tuple[float, float] = (0.9, 0.999)
@@ -81,7 +81,9 @@ class SearchConfig:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
         if self.step not in STEP_RULES:
             raise ValueError(f"step must be one of {STEP_RULES}, got {self.step!r}")
-        for name in ("eta", "r", "max_step", "gn_step"):
+        if self.max_step is not None and not self.max_step > 0:
+            raise ValueError(f"max_step must be > 0 or None, got {self.max_step}")
+        for name in ("eta", "r", "gn_step"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("J", "T", "M"):
@@ -260,7 +262,7 @@ def policy_search(
                 mhat, vhat = m1[i] / (1 - b1**m), m2[i] / (1 - b2**m)
                 delta = c.eta * mhat / (np.sqrt(vhat) + 1e-12)
             dn = np.linalg.norm(delta)
-            if dn > c.max_step:
+            if c.max_step is not None and dn > c.max_step:
                 delta = delta * (c.max_step / dn)
             with np.errstate(invalid="ignore", over="ignore"):
                 K[i] = K[i] - delta

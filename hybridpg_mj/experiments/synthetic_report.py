@@ -1,0 +1,136 @@
+"""Figure 3's report: the figures and the printed table of a synthetic summary.
+
+Everything here reads only ``summary.json``'s object, so ``hybridpg plot DIR`` can redraw
+the figures of a finished run without simulating.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hybridpg_mj.experiments.common import METHODS
+
+
+def write_figures(s: dict, dir_path: Path, formats: tuple[str, ...] = ("png", "pdf")
+                  ) -> list[Path]:
+    """``fig3a_improvement_vs_ell`` and ``fig3b_samples_vs_ell`` of a summary ``s``, in
+    ``dir_path``, one file per format.
+
+    Median lines with 25–75 % bands.  −∞ improvements (failed runs) are drawn at the bottom
+    edge, ∞ samples at the top edge; the samples axis is log above 10³ (symlog, so that a
+    hybrid run that needs 0 samples is drawn at 0).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hybridpg_mj.experiments.figures import COLORS, save
+
+    labels = {"hybrid": "hybrid (K_0 = K_lin)", "model_free": "model-free (K_0 = 0)"}
+    dir_path = Path(dir_path)
+    ells = np.array(s["ells"])
+    out = []
+
+    def series(method: str, key: str) -> np.ndarray:
+        return np.array([np.nan if row[key] is None else row[key]
+                         for row in s["methods"][method]], dtype=float)
+
+    def col(method: str, prefix: str) -> tuple[np.ndarray, ...]:
+        return tuple(series(method, f"{prefix}_{q}") for q in ("median", "p25", "p75"))
+
+    # (a) improvement, percent
+    imp = {m: [100 * v for v in col(m, "improvement")] for m in METHODS}
+    avail = np.array([100 * (np.nan if r["available_improvement_median"] is None
+                             else r["available_improvement_median"]) for r in s["systems"]])
+    finite = np.concatenate([v[np.isfinite(v)] for m in METHODS for v in imp[m]]
+                            + [avail[np.isfinite(avail)], [0.0]])
+    lo, hi = finite.min(), finite.max()
+    pad = 0.08 * (hi - lo or 1.0)
+    bottom, top = lo - pad, hi + pad
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for m in METHODS:
+        med, p25, p75 = (np.clip(v, bottom, top) for v in imp[m])
+        failed = [round(100 * (1 - r["stabilised_rate"])) for r in s["methods"][m]]
+        ax.plot(ells, med, "o-", color=COLORS[m],
+                label=f"{labels[m]}; failed {min(failed)}-{max(failed)} %")
+        ax.fill_between(ells, p25, p75, color=COLORS[m], alpha=0.25, linewidth=0)
+    ax.plot(ells, np.clip(avail, bottom, top), "--", color="tab:green", lw=0.9,
+            label="available (C_lin − C_ref) / C_lin, median")
+    ax.axhline(0.0, color="k", lw=0.8, ls=":")
+    ax.set_ylim(bottom, top)
+    ax.set_xlabel("ℓ  (f(x) = ℓ x / (1 − 0.9 sin x))")
+    ax.set_ylabel("improvement over LQR [%]  (−∞ at the bottom)")
+    ax.set_title(f"final cost vs ℓ ({s['runs']} systems per ℓ, preset {s['preset']})")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out += save(fig, dir_path / "fig3a_improvement_vs_ell", formats)
+
+    # (b) samples to converge
+    smp = {m: col(m, "samples") for m in METHODS}
+    finite = np.concatenate([v[np.isfinite(v)] for m in METHODS for v in smp[m]] + [[1e3]])
+    top = 10 ** np.ceil(np.log10(max(finite.max(), s["sample_budget"]) * 1.5))
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for m in METHODS:
+        med, p25, p75 = (np.where(np.isfinite(v), v, top) for v in smp[m])
+        ax.plot(ells, med, "o-", color=COLORS[m], label=labels[m])
+        ax.fill_between(ells, p25, p75, color=COLORS[m], alpha=0.25, linewidth=0)
+    ax.axhline(s["sample_budget"], color="k", lw=0.8, ls=":", label="budget (M iterations)")
+    ax.set_yscale("symlog", linthresh=1e3, linscale=0.3)
+    ax.set_ylim(0, top * 1.05)
+    ax.set_yticks([0] + [10.0**k for k in range(3, int(np.log10(top)) + 1)])
+    ax.set_xlabel("ℓ")
+    ax.set_ylabel(f"samples to {100 * s['converge_fraction']:g} % of C_lin − C_ref  "
+                  "(∞ at the top)")
+    ax.set_title("sample complexity: median and 25–75 % band")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out += save(fig, dir_path / "fig3b_samples_vs_ell", formats)
+    return out
+
+
+def report(res, d) -> dict:
+    """Write every result file of ``res`` into an open
+    :class:`~hybridpg_mj.experiments.results.ResultsDir` ``d``; return the summary."""
+    from hybridpg_mj.experiments import synthetic as syn
+    from hybridpg_mj.experiments.common import run_rows
+    from hybridpg_mj.experiments.tables import write_parquet
+
+    s = syn.summary(res)
+    records = syn.run_records(res)
+    d.json("config.json", syn.config_record(res))
+    d.json("provenance.json", syn.provenance_record(res))
+    d.jsonl("runs.jsonl", records)
+    write_parquet(d.file("runs.parquet"), run_rows(records))
+    write_parquet(d.file("iterations.parquet"), syn.synthetic_iteration_rows(res))
+    d.json("summary.json", s)
+    d.json("timing.json", syn.timing(res))
+    write_figures(s, d.file("."))
+    return s
+
+
+def summary_table(s: dict) -> str:
+    """A short text table of a summary (what the CLI prints)."""
+
+    def pct(x) -> str:
+        return "   -inf" if x is None or not np.isfinite(x) else f"{100 * x:6.2f}%"
+
+    def num(x) -> str:
+        return "    inf" if x is None or not np.isfinite(x) else f"{x:7.0f}"
+
+    lines = [f"synthetic, preset {s['preset']}, {s['runs']} systems per ell, seed {s['seed']}, "
+             f"converged = {100 * s['converge_fraction']:g} % of C_lin - C_ref reached",
+             f"{'ell':>7} {'avail':>7} | " + " | ".join(
+                 f"{m:^37}" for m in METHODS),
+             f"{'':>7} {'':>7} | " + " | ".join(
+                 f"{'impr med [p25, p75]':>26} {'stab':>4} {'samp':>7}" for _ in METHODS)]
+    for k, ell in enumerate(s["ells"]):
+        row = f"{ell:7.4f} {pct(s['systems'][k]['available_improvement_median'])} | "
+        row += " | ".join(
+            f"{pct(r['improvement_median'])} [{pct(r['improvement_p25'])}, "
+            f"{pct(r['improvement_p75'])}] {r['stabilised_rate']:4.0%} {num(r['samples_median'])}"
+            for r in (s["methods"][m][k] for m in METHODS))
+        lines.append(row)
+    return "\n".join(lines)

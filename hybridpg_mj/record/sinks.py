@@ -1,0 +1,155 @@
+"""Where a recording goes: the ``.rrd`` file, a running viewer, a served web viewer.
+
+``add_rerun_flags`` adds ``--rerun``, ``--rerun-connect [ADDR]`` and ``--rerun-serve`` to a
+parser; ``sinks_from_args`` turns them into a :class:`RerunSinks`; ``open_stream`` opens a
+recording stream on those sinks.  Any of the three flags writes the file (the live sinks
+come in addition to it, never instead).
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import quote, urlsplit
+
+import rerun as rr
+
+DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
+"""Rerun's own default gRPC address (a viewer started with ``rerun`` listens there)."""
+DEFAULT_SERVE_GRPC_PORT = 9876
+DEFAULT_SERVE_WEB_PORT = 9090
+LOOPBACK = "127.0.0.1"
+
+
+@dataclass(frozen=True)
+class RerunSinks:
+    """The sinks of one recording."""
+
+    file: Path | None
+    """The ``.rrd`` file, written incrementally (None: no file)."""
+    connect: str | None = None
+    """gRPC URL of a running viewer or server to stream to (``rerun+http://HOST:PORT/proxy``)."""
+    serve: bool = False
+    """Host a gRPC server on loopback and a web viewer connected to it."""
+    serve_grpc_port: int = DEFAULT_SERVE_GRPC_PORT
+    """Port of the hosted gRPC server (only with ``serve``)."""
+    serve_web_port: int = DEFAULT_SERVE_WEB_PORT
+    """Port of the hosted web viewer (only with ``serve``)."""
+
+    @property
+    def enabled(self) -> bool:
+        return self.file is not None or self.connect is not None or self.serve
+
+
+def grpc_url(addr: str) -> str:
+    """``HOST:PORT`` or a full ``rerun+http://HOST:PORT/proxy`` URL, as the full URL."""
+    if "://" in addr:
+        return addr
+    return f"rerun+http://{addr}/proxy"
+
+
+def add_rerun_flags(parser: argparse.ArgumentParser) -> None:
+    """Add ``--rerun``, ``--rerun-connect [ADDR]``, ``--rerun-serve`` to ``parser``."""
+    parser.add_argument("--rerun", action="store_true",
+                        help="write DIR/recording.rrd (incrementally: a killed run leaves "
+                             "the iterations done)")
+    parser.add_argument("--rerun-connect", nargs="?", const=DEFAULT_CONNECT, default=None,
+                        metavar="ADDR",
+                        help="also stream live to a running Rerun viewer at ADDR "
+                             f"(HOST:PORT or URL; default {DEFAULT_CONNECT}); implies --rerun")
+    parser.add_argument("--rerun-serve", action="store_true",
+                        help="also serve the recording live: gRPC on "
+                             f"{LOOPBACK}:{DEFAULT_SERVE_GRPC_PORT} and a web viewer on "
+                             f"http://{LOOPBACK}:{DEFAULT_SERVE_WEB_PORT}; implies --rerun")
+
+
+def sinks_from_args(args: argparse.Namespace, out_dir: Path) -> RerunSinks | None:
+    """The sinks the flags ask for, with the file at ``out_dir/recording.rrd``; None if none."""
+    connect = getattr(args, "rerun_connect", None)
+    serve = bool(getattr(args, "rerun_serve", False))
+    if not (getattr(args, "rerun", False) or connect is not None or serve):
+        return None
+    return RerunSinks(file=Path(out_dir) / "recording.rrd",
+                      connect=grpc_url(connect) if connect is not None else None, serve=serve)
+
+
+def check_reachable(url: str, timeout_s: float = 2.0) -> None:
+    """Raise ``ConnectionError`` (an ``OSError``) unless something listens at ``url``: an
+    absent viewer would otherwise stall every flush while the SDK retries."""
+    parts = urlsplit(url)
+    host, port = parts.hostname or LOOPBACK, parts.port or 9876
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError:
+        raise ConnectionError(f"no Rerun viewer or server listening at {url} (start one with "
+                              f"`rerun`, or `rerun --serve-grpc --port {port}`)") from None
+
+
+class TeeStream:
+    """One recording on two streams with the same recording id: the file stream, whose
+    ``flush`` waits until the data is in the file, and the live stream (gRPC client and/or
+    server), whose ``flush`` never waits, so a slow viewer cannot slow the search.  Every
+    other ``RecordingStream`` method is called on both."""
+
+    def __init__(self, streams: list[rr.RecordingStream], file_stream: bool):
+        self.streams = streams
+        self.file = streams[0] if file_stream else None
+        self.web_url: str | None = None
+
+    def __getattr__(self, name: str):
+        methods = [getattr(s, name) for s in self.streams]
+
+        def call(*args, **kwargs):
+            return [m(*args, **kwargs) for m in methods][0]
+
+        return call
+
+    def flush(self, timeout_s: float = 10.0) -> None:
+        for s in self.streams:
+            s.flush(timeout_sec=timeout_s if s is self.file else 0.0)
+
+    def disconnect(self) -> None:
+        self.flush()
+        for s in self.streams:
+            s.disconnect()
+
+
+def open_stream(application_id: str, sinks: RerunSinks) -> TeeStream:
+    """A recording on ``sinks`` (never spawns a native viewer); ``.web_url`` is the served web
+    viewer's address when ``sinks.serve``.  Raises ``ConnectionError`` when nothing listens
+    at ``sinks.connect``."""
+    if sinks.connect is not None:
+        check_reachable(sinks.connect)
+    recording_id = str(uuid.uuid4())
+    streams = []
+    if sinks.file is not None:
+        Path(sinks.file).parent.mkdir(parents=True, exist_ok=True)
+        rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        rec.set_sinks(rr.FileSink(str(sinks.file)))
+        streams.append(rec)
+    live: list = []
+    if sinks.connect is not None:
+        live.append(rr.GrpcSink(sinks.connect))
+    server = None
+    if sinks.serve:
+        server = rr.GrpcServerSink(LOOPBACK, sinks.serve_grpc_port)
+        live.append(server)
+    if live:
+        rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        rec.set_sinks(*live)
+        streams.append(rec)
+    if not streams:
+        raise ValueError("RerunSinks with no sink")
+    tee = TeeStream(streams, file_stream=sinks.file is not None)
+    tee.send_recording_start_time_nanos(time.time_ns())  # one start time on both streams
+    if server is not None:
+        rr.serve_web_viewer(web_port=sinks.serve_web_port, open_browser=False,
+                            connect_to=server.uri)
+        tee.web_url = (f"http://{LOOPBACK}:{sinks.serve_web_port}/?url="
+                       f"{quote(server.uri, safe='')}")
+    return tee
