@@ -57,7 +57,7 @@ def _pendulum() -> Experiment:
     return Experiment(
         name="pendulum", help="Figure 4: hybrid vs model-free on the cart-pole",
         config_type=pend.PendulumConfig, presets=pend.CONFIG_PRESETS, run=pend.run_pendulum,
-        report=rep.report, table=rep.table,
+        report=rep.report, summarise=pend.summary, table=rep.table,
         default_out=lambda c: Path("results") / f"pendulum-{c.plant}-{c.preset}",
         iterations=lambda c: c.search.M,
         shortcuts=(Shortcut("--plant", "plant", _choice(list(PLANTS)), "registered plant"),
@@ -73,7 +73,7 @@ def _synthetic() -> Experiment:
     return Experiment(
         name="synthetic", help="Figure 3: hybrid vs model-free over the scale of f",
         config_type=syn.SyntheticConfig, presets=syn.CONFIG_PRESETS, run=syn.run_synthetic,
-        report=rep.report, table=lambda s, out: rep.summary_table(s),
+        report=rep.report, summarise=syn.summary, table=lambda s, out: rep.summary_table(s),
         default_out=lambda c: Path("results") / f"synthetic-{c.preset}",
         iterations=lambda c: c.search.M, shortcuts=(RUNS, SEED, ITERATIONS, THREADS))
 

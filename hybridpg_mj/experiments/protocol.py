@@ -41,6 +41,8 @@ class Experiment:
     """Pure: ``run(config, progress)``; ``progress`` is the search callback."""
     report: Callable[[Any, Any], dict]
     """``report(result, results_dir)`` writes the files and returns the summary."""
+    summarise: Callable[[Any], dict]
+    """``summarise(result)`` is the ``summary.json`` object, without writing anything."""
     table: Callable[[dict, Path], str]
     """The text printed at the end."""
     default_out: Callable[[Any], Path]
