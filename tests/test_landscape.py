@@ -25,8 +25,8 @@ from hybridpg_mj.experiments.landscape import (
     gradient_descent,
     local_minima,
     state_at,
-    write_landscape,
 )
+from hybridpg_mj.experiments.landscape_report import write_landscape
 from hybridpg_mj.rollout import evaluate
 
 EX1 = Example1Config(n_grid=4601, T=400, n_starts=6, max_iters=800)

@@ -7,4 +7,5 @@ def cli_commands() -> list:
 
     return [lambda sub: commands.register(sub, "pendulum"),
             lambda sub: commands.register(sub, "synthetic"),
-            commands.register_landscape, commands.register_plot]
+            __import__("hybridpg_mj.experiments.sweep", fromlist=["_"]).register_sweep,
+            lambda sub: commands.register(sub, "landscape"), commands.register_plot]

@@ -78,7 +78,34 @@ def _synthetic() -> Experiment:
         iterations=lambda c: c.search.M, shortcuts=(RUNS, SEED, ITERATIONS, THREADS))
 
 
-EXPERIMENTS = {"pendulum": _pendulum, "synthetic": _synthetic}
+def _landscape() -> Experiment:
+    from hybridpg_mj.experiments import landscape as land
+    from hybridpg_mj.experiments import landscape_report as rep
+
+    return Experiment(
+        name="landscape", help="Figures 1, 2, 5: cost landscapes of Examples 1-2",
+        config_type=land.LandscapeConfig, presets={"default": land.LandscapeConfig},
+        run=land.run_landscape, report=rep.report, summarise=land.summary, table=rep.table,
+        default_out=lambda c: Path("results") / f"landscape-example{c.example}",
+        iterations=lambda c: 0,
+        shortcuts=(Shortcut("--example", "example", _choice_int([1, 2]), "Example 1 or 2"),
+                   Shortcut("--quick", "quick", None, "coarse grids (for tests)")))
+
+
+EXPERIMENTS = {"pendulum": _pendulum, "synthetic": _synthetic, "landscape": _landscape}
+
+
+def _choice_int(options: list[int]):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value not in options:
+            raise argparse.ArgumentTypeError(f"choose one of {options}; got {text!r}")
+        return value
+
+    return parse
 
 
 def _choice(options: list[str]):
@@ -107,8 +134,12 @@ def register(sub, name: str) -> None:
     p.add_argument("--print-config", action="store_true",
                    help="print the resolved config as JSON and exit")
     for s in exp.shortcuts:
-        p.add_argument(s.flag, dest=_dest(s), type=s.type, default=None,
-                       help=f"{s.help} (= --set {s.key}=...)")
+        if s.type is None:
+            p.add_argument(s.flag, dest=_dest(s), action="store_const", const=True,
+                           default=None, help=f"{s.help} (= --set {s.key}=true)")
+        else:
+            p.add_argument(s.flag, dest=_dest(s), type=s.type, default=None,
+                           help=f"{s.help} (= --set {s.key}=...)")
     p.add_argument("--out", type=Path, default=None, help="results directory")
     p.add_argument("--force", action="store_true",
                    help="replace --out if it holds results this tool wrote")
@@ -137,7 +168,8 @@ def cmd_experiment(exp: Experiment, args: argparse.Namespace) -> int:
     out = args.out or exp.default_out(config)
     check_out_dir(out, args.force)
     theory = _theory_config(config, args) if getattr(args, "theory", False) else None
-    progress = Progress(exp.iterations(config), args.quiet, f"{exp.name} {config.preset}")
+    total = exp.iterations(config)
+    progress = Progress(total, args.quiet or total == 0, f"{exp.name} {config.preset}")
     with ResultsDir(out, args.force) as d:
         recorder = _recorder(exp.name, args, d.path, config)
         callback = progress if recorder is None else _both(progress, recorder)
@@ -162,6 +194,10 @@ def cmd_experiment(exp: Experiment, args: argparse.Namespace) -> int:
             d.json("theory/timing.json", theory_res.wall_time)
         if recorder is not None:
             _finish(exp.name, recorder, res, summary, config_document(exp, config))
+        elif exp.name == "landscape" and args.rerun:
+            from hybridpg_mj.record import landscape_recording
+
+            landscape_recording(config.example, res.result, summary, d.file("recording.rrd"))
     if not args.quiet:
         print(exp.table(summary, out))
         if theory_res is not None:
@@ -191,7 +227,7 @@ def _recorder(name: str, args: argparse.Namespace, path: Path, config):
     from hybridpg_mj.record import PendulumRecorder, SyntheticRecorder, sinks_from_args
 
     sinks = sinks_from_args(args, path)
-    if sinks is None:
+    if sinks is None or name == "landscape":  # a landscape is recorded after the fact
         return None
     cls = PendulumRecorder if name == "pendulum" else SyntheticRecorder
     return cls.for_config(sinks, config, verdict=to_dict(config.verdict))
@@ -220,45 +256,13 @@ def _theory_config(config, args):
     return th.ThresholdConfig(systems=systems, seed=config.seed, search=search)
 
 
-# ----------------------------------------------------------------------------- landscape
-
-
-def register_landscape(sub) -> None:
-    p = sub.add_parser("landscape", help="Figures 1, 2, 5: cost landscapes of Examples 1-2")
-    p.add_argument("--example", type=int, choices=(1, 2), required=True)
-    p.add_argument("--out", type=Path, default=None,
-                   help="results directory (results/landscape-exampleN)")
-    p.add_argument("--force", action="store_true",
-                   help="replace --out if it holds results this tool wrote")
-    p.add_argument("--quiet", action="store_true", help="print nothing")
-    p.add_argument("--quick", action="store_true", help="coarse grids (for tests)")
-    p.add_argument("--rerun", action="store_true", help="also write DIR/recording.rrd")
-    p.set_defaults(func=cmd_landscape)
-
-
-def cmd_landscape(args: argparse.Namespace) -> int:
-    from hybridpg_mj.experiments.landscape import write_landscape
-    from hybridpg_mj.jsonio import dumps
-
-    out = args.out or Path("results") / f"landscape-example{args.example}"
-    with ResultsDir(out, args.force) as d:
-        summary, result = write_landscape(args.example, d.path, quick=args.quick)
-        if args.rerun:
-            from hybridpg_mj.record import landscape_recording
-
-            landscape_recording(args.example, result, summary, d.file("recording.rrd"))
-    if not args.quiet:
-        print(dumps(summary, indent=2))
-        print(f"results: {out}/")
-    return 0
-
-
 # ----------------------------------------------------------------------------- plot
 
 
 def register_plot(sub) -> None:
     p = sub.add_parser("plot", help="redraw the figures of a finished results directory")
-    p.add_argument("dir", type=Path, help="a directory written by pendulum or synthetic")
+    p.add_argument("dir", type=Path,
+                   help="a directory written by pendulum, synthetic or landscape")
     p.add_argument("--traces", action="store_true",
                    help="pendulum: draw every run's learning curve too")
     p.set_defaults(func=cmd_plot)
@@ -281,7 +285,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
         from hybridpg_mj.experiments.synthetic_report import write_figures
 
         paths = write_figures(json.loads((d / "summary.json").read_text()), d)
+    elif kind == "landscape":
+        from hybridpg_mj.experiments.landscape_report import redraw
+
+        paths = redraw(d)
     else:
-        raise InputError(f"{d}: plot knows pendulum and synthetic results, not {kind!r}")
+        raise InputError(f"{d}: plot knows pendulum, synthetic and landscape results, "
+                         f"not {kind!r}")
     print("\n".join(str(p) for p in paths))
     return 0

@@ -24,7 +24,8 @@ class Shortcut:
 
     flag: str
     key: str
-    type: Callable[[str], Any]
+    type: Callable[[str], Any] | None
+    """Parser of the flag's value; ``None``: a switch that sets the key to ``True``."""
     help: str
 
 
