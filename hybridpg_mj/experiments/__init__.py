@@ -7,5 +7,4 @@ def cli_commands() -> list:
 
     return [lambda sub: commands.register(sub, "pendulum"),
             lambda sub: commands.register(sub, "synthetic"),
-            __import__("hybridpg_mj.experiments.sweep", fromlist=["_"]).register_sweep,
             lambda sub: commands.register(sub, "landscape"), commands.register_plot]
