@@ -239,6 +239,9 @@ class Judgement:
     """``(b,)`` simulated time (s) when the verdict was reached."""
     samples: np.ndarray
     """``(b,)`` transitions simulated."""
+    ratio: np.ndarray
+    """``(b,)`` ``‖x_T‖ / ‖x_0‖`` at ``horizon_s`` (``inf`` if diverged by then): the number
+    a fixed-window rule at that horizon compares with its tolerance."""
 
     @property
     def failed(self) -> np.ndarray:
@@ -264,6 +267,8 @@ def judge(plant: Plant, model: LocalModel, systems: np.ndarray, K: np.ndarray, x
     loop.run(T)
     with np.errstate(over="ignore", invalid="ignore"):
         truncated = np.where(loop.diverged, np.inf, loop.cost)
+        ratio = np.where(loop.diverged, np.inf,
+                         np.linalg.norm(loop.x, axis=1) / np.linalg.norm(loop.x0, axis=1))
     code = np.full(b, -1)
     decided_t = np.zeros(b, dtype=np.int64)
     v_prev = cert.norm(loop.x0)
@@ -293,7 +298,7 @@ def judge(plant: Plant, model: LocalModel, systems: np.ndarray, K: np.ndarray, x
     failed = np.isin(outcome, list(FAILED))
     return Judgement(outcome=outcome, cost=np.where(failed, np.inf, truncated),
                      truncated=truncated, rho=cert.rho, decided_s=decided_t * plant.dt,
-                     samples=loop.t.copy())
+                     samples=loop.t.copy(), ratio=ratio)
 
 
 def worst(outcomes: np.ndarray, axis: int = -1) -> np.ndarray:

@@ -59,3 +59,34 @@ def hybrid_better_fraction(hybrid: np.ndarray, model_free: np.ndarray) -> float:
     if h.size == 0 or m.size == 0:
         return float("nan")
     return float(((h > m).sum() + 0.5 * (h == m).sum()) / (h.size * m.size))
+
+
+def along_run_sensitivity(ratio: np.ndarray, failed_at: np.ndarray, final_cost: np.ndarray,
+                          c_lin: np.ndarray, select: np.ndarray, horizon_s: float,
+                          tolerances: tuple[float, ...] = TOLERANCES) -> list[dict]:
+    """What the fixed-window rule ``‖x_T‖ ≤ tol ‖x_0‖`` at the verdict's horizon would have
+    concluded had it ended runs (the old semantics: a run fails at its first iterate the
+    rule rejects), from the per-iterate ratios ``(runs, M + 1)`` the search recorded.
+
+    Exact for every run the verdict let finish.  A run the verdict ended at iterate ``m``
+    whose iterates up to ``m`` all pass the rule would have gone on under it: its fate is
+    unknown, it counts as failed here and is reported as ``undetermined`` (it is a gain the
+    verdict caught and the rule let through, e.g. ``ρ ≥ 1`` passing near the origin).
+    """
+    c_lin = np.broadcast_to(np.asarray(c_lin, dtype=float), final_cost.shape)
+    rows = []
+    for tol in tolerances:
+        passes = ratio <= tol  # (runs, M + 1); inf after a verdict failure
+        ended = failed_at >= 0
+        # a run ended by the verdict at m: the rule's verdict on iterates 0..m
+        upto = np.array([passes[i, : (failed_at[i] + 1 if ended[i] else passes.shape[1])].all()
+                         for i in range(len(passes))])
+        survive = upto & ~ended
+        undetermined = upto & ended
+        imp = np.where(survive, improvement(c_lin, final_cost), -np.inf)
+        rows.append({"rule": f"|x_T| <= {tol:g} |x_0| at T = {horizon_s:g} s, along the run",
+                     "T_s": horizon_s, "tol": tol,
+                     "stabilised_rate": float(survive[select].mean()),
+                     "improvement_median": median(imp[select]),
+                     "undetermined": int(undetermined[select].sum())})
+    return rows

@@ -128,6 +128,9 @@ class SearchResult:
     """``(runs, M + 1)`` str verdict on K_m (held at the failing verdict after a failure)."""
     rho: np.ndarray
     """``(runs, M + 1)`` spectral radius of the linearised closed loop ρ(A − B K_m)."""
+    ratio: np.ndarray
+    """``(runs, M + 1)`` ``‖x_T‖ / ‖x_0‖`` of K_m at the verdict's horizon (the worst over the
+    support; ``inf`` once failed): what a fixed-window rule would have judged."""
     grad_norm: np.ndarray
     """``(runs, M + 1)`` |ĝ|_F of the step into K_m (nan at m = 0 and after a failure)."""
     samples: np.ndarray
@@ -178,6 +181,7 @@ def policy_search(
     samples = np.zeros((runs, M + 1), dtype=np.int64)
     outcome = np.full((runs, M + 1), "diverged", dtype="<U9")
     rho = np.full((runs, M + 1), np.nan)
+    ratio = np.full((runs, M + 1), np.inf)
     failed_at = np.full(runs, -1)
     failure = [""] * runs
     m1 = np.zeros((runs, p, n))  # momentum / Adam moments
@@ -190,6 +194,7 @@ def policy_search(
     K_hist[:, 0] = K
     verdict = problem.judge(ids, K)
     cost[:, 0], outcome[:, 0], rho[:, 0] = verdict.cost, verdict.outcome, verdict.rho
+    ratio[:, 0] = verdict.ratio
     eval_samples = verdict.samples.astype(np.int64)
     for i in np.flatnonzero(verdict.failed):
         failed_at[i], failure[i] = 0, f"K_0 {verdict.outcome[i]}"
@@ -282,6 +287,7 @@ def policy_search(
                 verdict = problem.judge(judged, K[judged])
                 cost[judged, m] = verdict.cost
                 outcome[judged, m], rho[judged, m] = verdict.outcome, verdict.rho
+                ratio[judged, m] = verdict.ratio
                 eval_samples[judged] += verdict.samples
                 for i, bad, what in zip(judged, verdict.failed, verdict.outcome, strict=True):
                     if bad:
@@ -290,7 +296,8 @@ def policy_search(
         active = failed_at < 0
         _report(callback, m, K, cost[:, m], gnorm[:, m], samples[:, m], active, outcome[:, m])
 
-    return SearchResult(K=K_hist, cost=cost, outcome=outcome, rho=rho, grad_norm=gnorm,
+    return SearchResult(K=K_hist, cost=cost, outcome=outcome, rho=rho, ratio=ratio,
+                        grad_norm=gnorm,
                         samples=samples, eval_samples=eval_samples, failed_at=failed_at,
                         failure=failure)
 

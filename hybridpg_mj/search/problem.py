@@ -92,7 +92,8 @@ class Problem:
                          truncated=j.truncated.reshape(-1, m).mean(axis=1),
                          rho=j.rho.reshape(-1, m)[:, 0],
                          decided_s=j.decided_s.reshape(-1, m).max(axis=1),
-                         samples=j.samples.reshape(-1, m).sum(axis=1))
+                         samples=j.samples.reshape(-1, m).sum(axis=1),
+                         ratio=j.ratio.reshape(-1, m).max(axis=1))
 
     def exact_cost(self, runs: np.ndarray, K: np.ndarray) -> np.ndarray:
         """``C(K) = E_{x0~D} cost`` over the verdict's horizon, ``(b,)``; ``inf`` if it fails."""
