@@ -9,7 +9,7 @@ every second).  It prints, for the verdict and for the old fixed-window rule
 (‖x_2000‖ ≤ 1e-3 ‖x0‖ at 100 s):
 
 * false stabilised: called stabilising, but the reference diverges, has ρ ≥ 1, or stops
-  shrinking over its second half;
+  shrinking over its second half while still above 1e-8 ‖x0‖;
 * false converged: called ``converged``, but the reference is not below 1e-3 ‖x0‖ at its end;
 * failed but converges by 400 s: called a failure, but the reference stays below
   1e-3 ‖x0‖ from 400 s on.
@@ -83,7 +83,8 @@ def main() -> None:
     ratio = ref["ratio"]
     half = ratio.shape[1] // 2
     shrinking = ratio[:, -1] < ratio[:, half - 1]
-    ref_fails = ref["diverged"] | (j.rho >= 1) | ~shrinking
+    at_rest = ratio[:, -1] <= 1e-8  # reached rounding level: nothing left to shrink
+    ref_fails = ref["diverged"] | (j.rho >= 1) | ~(shrinking | at_rest)
     by_400 = ~ref["diverged"] & (ratio[:, 399:].max(axis=1) <= 1e-3)
     end_small = ~ref["diverged"] & (ratio[:, -1] <= 1e-3)
     stab = np.isin(j.outcome, list(STABILISING))
