@@ -88,3 +88,19 @@ def check_memory(what: str, runs: int, iterations: int, d: int) -> None:
         raise InputError(f"{what}: {runs} runs x {iterations} iterations need about "
                          f"{need / 2**30:.1f} GiB for their histories (limit "
                          f"{MEMORY_LIMIT / 2**30:.0f} GiB); use fewer runs or iterations")
+
+
+def write_run_files(d, *, config: dict, provenance: dict, records: list[dict],
+                    iterations: list[dict], summary: dict, timing: dict) -> None:
+    """The files every search experiment writes into the open results directory ``d``:
+    ``config.json``, ``provenance.json``, ``runs.jsonl``, ``runs.parquet``,
+    ``iterations.parquet``, ``summary.json``, ``timing.json``."""
+    from hybridpg_mj.experiments.tables import write_parquet
+
+    d.json("config.json", config)
+    d.json("provenance.json", provenance)
+    d.jsonl("runs.jsonl", records)
+    write_parquet(d.file("runs.parquet"), run_rows(records))
+    write_parquet(d.file("iterations.parquet"), iterations)
+    d.json("summary.json", summary)
+    d.json("timing.json", timing)

@@ -11,24 +11,19 @@ from pathlib import Path
 import numpy as np
 
 from hybridpg_mj.experiments import figures
-from hybridpg_mj.experiments.common import iteration_rows, run_rows
+from hybridpg_mj.experiments.common import iteration_rows, write_run_files
 
 
 def report(res, d) -> dict:
     """Write every result file of ``res`` into an open
     :class:`~hybridpg_mj.experiments.results.ResultsDir` ``d``; return the summary."""
     from hybridpg_mj.experiments import pendulum as pend
-    from hybridpg_mj.experiments.tables import write_parquet
 
     summary = pend.summary(res)
-    records = pend.run_records(res)
-    d.json("config.json", pend.config_record(res))
-    d.json("provenance.json", pend.provenance_record(res))
-    d.jsonl("runs.jsonl", records)
-    write_parquet(d.file("runs.parquet"), run_rows(records))
-    write_parquet(d.file("iterations.parquet"), iteration_rows(res.methods, res.search))
-    d.json("summary.json", summary)
-    d.json("timing.json", pend.timing(res))
+    write_run_files(d, config=pend.config_record(res), provenance=pend.provenance_record(res),
+                    records=pend.run_records(res),
+                    iterations=iteration_rows(res.methods, res.search), summary=summary,
+                    timing=pend.timing(res))
     write_figures(d.file("."))
     return summary
 

@@ -95,18 +95,12 @@ def report(res, d) -> dict:
     """Write every result file of ``res`` into an open
     :class:`~hybridpg_mj.experiments.results.ResultsDir` ``d``; return the summary."""
     from hybridpg_mj.experiments import synthetic as syn
-    from hybridpg_mj.experiments.common import run_rows
-    from hybridpg_mj.experiments.tables import write_parquet
+    from hybridpg_mj.experiments.common import write_run_files
 
     s = syn.summary(res)
-    records = syn.run_records(res)
-    d.json("config.json", syn.config_record(res))
-    d.json("provenance.json", syn.provenance_record(res))
-    d.jsonl("runs.jsonl", records)
-    write_parquet(d.file("runs.parquet"), run_rows(records))
-    write_parquet(d.file("iterations.parquet"), syn.synthetic_iteration_rows(res))
-    d.json("summary.json", s)
-    d.json("timing.json", syn.timing(res))
+    write_run_files(d, config=syn.config_record(res), provenance=syn.provenance_record(res),
+                    records=syn.run_records(res), iterations=syn.synthetic_iteration_rows(res),
+                    summary=s, timing=syn.timing(res))
     write_figures(s, d.file("."))
     return s
 
