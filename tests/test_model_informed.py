@@ -151,3 +151,28 @@ def test_natural_preset_reaches_k_star_on_the_mujoco_cartpole():
     assert np.all(samples_to_fraction(res)[hybrid] <= 50_000)
     gap = res.c_lin - res.optimum.cost
     assert np.all(res.search.cost[hybrid, -1] - res.optimum.cost <= 0.01 * gap)
+
+
+def test_natural_search_reaches_k_star_on_a_linear_synthetic_family():
+    """ℓ = 0: the plant is ``(A, B)`` itself, so K* is its LQR gain (closed form).  The
+    natural preset at the policy-iteration step (1/2, unclipped) leaves the hybrid at K*
+    and takes the model-free run from K = 0 to K* in four iterations (quadratic
+    convergence); the damped preset and the plain two-point variant keep the hybrid at K*."""
+    from hybridpg_mj.experiments import synthetic as syn
+
+    pi = dataclasses.replace(syn.PRESETS["natural"](), gn_step=0.5, max_step=None, M=4)
+    for search, tol_mf in ((pi, 1e-6), (syn.PRESETS["natural"](), None),
+                           (syn.PRESETS["natural-plain"](), None)):
+        res = syn.run_synthetic(syn.SyntheticConfig(search=search, runs=3, ells=(0.0,)))
+        Q3, R3 = syn.weights()
+        k_star = np.stack([scipy.linalg.solve(
+            R3 + b.T @ (P := scipy.linalg.solve_discrete_are(a, b, Q3, R3)) @ b, b.T @ P @ a)
+            for a, b in zip(res.systems.A, res.systems.B, strict=True)])
+        hybrid = np.array(res.methods) == "hybrid"
+        assert res.search.stabilised.all()
+        np.testing.assert_allclose(res.search.K[hybrid, 0], k_star, rtol=1e-9, atol=1e-12)
+        K_final = res.search.K[:, -1]
+        np.testing.assert_allclose(K_final[hybrid], k_star, atol=1e-4)
+        assert np.all(res.search.cost[hybrid, -1] <= res.c_lin * (1 + 1e-6))
+        if tol_mf is not None:
+            np.testing.assert_allclose(K_final[~hybrid], k_star, atol=tol_mf)

@@ -48,6 +48,10 @@ Presets (measured at seeds 0 and 1, 10–20 systems per ℓ, M = 200):
   often for both methods, and failed after ``K_0`` in 1 of 800 runs of the full sweep
   (seed 0, 50 systems per ℓ: a model-free run at ``K_2``).
 
+* ``natural`` / ``natural-plain`` (issue 12): the Gauss–Newton step of the paper's linear
+  part ``(A, B)`` (``Problem.linear_model``, the model ``K_lin`` came from), damped to 0.2,
+  on the model control-variate / the plain two-point estimate (see :func:`natural_search`).
+
 ``run_synthetic`` is pure; the CLI (``hybridpg synthetic``) writes the results directory.
 """
 
@@ -74,6 +78,7 @@ from hybridpg_mj.experiments.common import (
 )
 from hybridpg_mj.experiments.outcomes import (
     WINDOWS_S,
+    along_run_sensitivity,
     fixed_window_sensitivity,
     hybrid_better_fraction,
     outcome_counts,
@@ -189,7 +194,8 @@ def system_problem(systems: Systems, model: LocalModel, verdict: VerdictConfig,
     Q, R = weights()
     ids = np.arange(systems.size) if run_system is None else run_system
     return Problem(plant_for=systems.family().select, Q=Q, R=R, x0s=systems.x0s,
-                   systems=ids, model=model, verdict=verdict)
+                   systems=ids, model=model, verdict=verdict,
+                   linear_model=(systems.A, systems.B))
 
 
 def remainder_generator(seed: int) -> np.random.Generator:
@@ -216,7 +222,30 @@ def default_search() -> SearchConfig:
                         J=4, orthogonal=True, T=50, M=200, max_step=0.05)
 
 
-PRESETS: dict[str, Callable[[], SearchConfig]] = {"paper": paper_search, "default": default_search}
+def natural_search() -> SearchConfig:
+    """Model-informed (issue 12): the default's two-point frame (J = d = 4, T = 50) with the
+    paper's linear part ``(A, B)`` (the model of ``K_lin``, not the true linearisation
+    ``(A + ℓ I, B)``) as control variate and its Gauss–Newton step, M = 60.
+
+    The step is damped (``gn_step = 0.2``, clipped to 0.05): with x0 drawn from a two-state
+    support the estimate's noise does not vanish at the plant's optimum, and the full
+    policy-iteration step (1/2) amplifies it (10 systems per ℓ ∈ {0.02, 0.05, 0.08},
+    seed 0: 0.5 reached 98 % of the improvement in 0–30 % of hybrid runs, 0.2 in 60–90 %).
+    The control variate itself adds variance here: at the plant's optimum the model's
+    per-state gradients ``2 E_K^model X(x0)`` are not zero, so ``natural-plain`` (the same
+    step on the plain two-point estimate) converges in fewer samples."""
+    return SearchConfig(estimator="model_cv", step="natural", eta=1e-3, r=0.001, J=4,
+                        orthogonal=True, T=50, M=60, max_step=0.05, gn_step=0.2)
+
+
+def natural_plain_search() -> SearchConfig:
+    """``natural`` on the plain two-point estimate (no control variate)."""
+    return dataclasses.replace(natural_search(), estimator="two_point")
+
+
+PRESETS: dict[str, Callable[[], SearchConfig]] = {
+    "paper": paper_search, "default": default_search, "natural": natural_search,
+    "natural-plain": natural_plain_search}
 
 
 def paper_ells() -> tuple[float, ...]:
@@ -444,6 +473,9 @@ def summary(res: SyntheticResult) -> dict:
         "systems": systems,
         "fixed_window": {m: fixed_window_sensitivity(fw, res.c_lin[res.run_system],
                                                      labels == m) for m in METHODS},
+        "fixed_window_along_run": {m: along_run_sensitivity(
+            sr.ratio, sr.failed_at, sr.cost[:, -1], res.c_lin[res.run_system], labels == m,
+            cfg.verdict.horizon_s) for m in METHODS},
         "hybrid_better_fraction": [
             hybrid_better_fraction(imp[(labels == METHODS[0]) & (run_ell == i)],
                                    imp[(labels == METHODS[1]) & (run_ell == i)])
