@@ -3,8 +3,9 @@
 
 def cli_commands() -> list:
     """``register(subparsers)`` functions of the experiment subcommands."""
-    from hybridpg_mj.experiments import commands
+    from hybridpg_mj.experiments import commands, sweep
 
     return [lambda sub: commands.register(sub, "pendulum"),
             lambda sub: commands.register(sub, "synthetic"),
-            lambda sub: commands.register(sub, "landscape"), commands.register_plot]
+            lambda sub: commands.register(sub, "landscape"),
+            sweep.register_sweep, commands.register_plot]

@@ -1,0 +1,191 @@
+"""Sensitivity maps from a finished sweep directory (``runners/sensitivity.py`` draws them).
+
+Reads ``DIR/summary.json`` and each unit's full config (``DIR/units/*.json``), never
+simulates.  Per plant (the experiment names' prefix, e.g. ``cartpole/one_point``):
+
+* ``<plant>_<estimator>_eta_r.png``: for the points of experiment ``<plant>/<estimator>``,
+  heat maps over (η, r) of the stabilised rate and of the median samples to 98 % of the
+  available improvement (blank: the median run never gets there), hybrid and model-free side
+  by side; the paper's setting is circled in red, the ``default`` preset's boxed in black;
+* ``<plant>_J_T.png``: the same two numbers against J and T (experiments ``<plant>/J`` and
+  ``<plant>/T``, plus the two-point map's point at the default η and r).
+
+A synthetic cell is one ℓ (the sweep file's); with several ℓ the stabilised rate is their
+mean and the samples the median of their medians.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from hybridpg_mj.experiments.figures import COLORS, save  # noqa: E402
+
+METHODS = ("hybrid", "model_free")
+TITLES = {"hybrid": "hybrid (K_0 = K_lin)", "model_free": "model-free"}
+
+
+def cell_metrics(kind: str, summary: dict | None) -> dict[str, tuple[float, float]]:
+    """``{method: (stabilised rate, median samples to 98 %)}``; samples ``inf`` = never,
+    ``nan`` for a unit that failed to run."""
+    if summary is None:
+        return {m: (math.nan, math.nan) for m in METHODS}
+    out = {}
+    for m in METHODS:
+        s = summary["methods"][m]
+        if kind == "pendulum":
+            rate, samples = s["stabilised_rate"], s["samples_to_98pct_median"]
+        else:
+            rate = float(np.mean([row["stabilised_rate"] for row in s]))
+            med = [math.inf if row["samples_median"] is None else row["samples_median"]
+                   for row in s]
+            samples = float(np.median(med))
+        out[m] = (rate, math.inf if samples is None else float(samples))
+    return out
+
+
+def load_points(sweep_dir: Path) -> list[dict]:
+    """The summary's points, each with its unit's full config (``"config"``)."""
+    sweep_dir = Path(sweep_dir)
+    summary = json.loads((sweep_dir / "summary.json").read_text())
+    points = []
+    for p in summary["points"]:
+        unit = json.loads((sweep_dir / "units" / f"{p['unit']}.json").read_text())
+        points.append({**p, "config": unit["config"],
+                       "metrics": cell_metrics(p["kind"], p["summary"])})
+    return points
+
+
+def _presets(kind: str) -> tuple[dict, dict]:
+    from hybridpg_mj.config import to_dict
+    from hybridpg_mj.experiments.commands import EXPERIMENTS
+
+    exp = EXPERIMENTS[kind]()
+    return (to_dict(exp.presets["paper"]().search), to_dict(exp.presets["default"]().search))
+
+
+def sensitivity_maps(sweep_dir: Path, out_dir: Path) -> list[Path]:
+    """Draw every map and J/T figure the sweep's experiment names allow; returns the PNGs."""
+    points = load_points(sweep_dir)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for p in points:
+        groups[p["name"]].append(p)
+    paths: list[Path] = []
+    plants = sorted({name.split("/")[0] for name in groups if "/" in name})
+    for plant in plants:
+        for est in ("one_point", "two_point"):
+            if f"{plant}/{est}" in groups:
+                paths += _eta_r_map(groups[f"{plant}/{est}"], plant, est, out_dir)
+        if f"{plant}/J" in groups or f"{plant}/T" in groups:
+            paths += _j_t_lines(groups, plant, out_dir)
+    return paths
+
+
+def _eta_r_map(points: list[dict], plant: str, est: str, out_dir: Path) -> list[Path]:
+    kind = points[0]["kind"]
+    etas = sorted({p["config"]["search"]["eta"] for p in points})
+    rs = sorted({p["config"]["search"]["r"] for p in points})
+    grid = {m: np.full((2, len(rs), len(etas)), np.nan) for m in METHODS}
+    for p in points:
+        i = rs.index(p["config"]["search"]["r"])
+        j = etas.index(p["config"]["search"]["eta"])
+        for m in METHODS:
+            grid[m][:, i, j] = p["metrics"][m]
+    paper, default = _presets(kind)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7.6), constrained_layout=True)
+    finite = np.concatenate([g[1][np.isfinite(g[1])] for g in grid.values()])
+    s_lo, s_hi = (max(finite.min(), 1.0), finite.max()) if finite.size else (1.0, 10.0)
+    for col, m in enumerate(METHODS):
+        rate, samples = grid[m]
+        im0 = axes[0, col].imshow(rate, origin="lower", vmin=0, vmax=1, cmap="viridis",
+                                  aspect="auto")
+        axes[0, col].set_title(f"{TITLES[m]}: stabilised rate")
+        shown = np.where(np.isfinite(samples), np.maximum(samples, 1.0), np.nan)
+        im1 = axes[1, col].imshow(np.log10(shown), origin="lower", cmap="magma_r",
+                                  vmin=math.log10(max(s_lo, 1)), vmax=math.log10(max(s_hi, 10)),
+                                  aspect="auto")
+        axes[1, col].set_title(f"{TITLES[m]}: median samples to 98 %")
+        for i in range(len(rs)):
+            for j in range(len(etas)):
+                axes[0, col].text(j, i, _pct(rate[i, j]), ha="center", va="center",
+                                  color="w" if rate[i, j] < 0.6 else "k", fontsize=9)
+                axes[1, col].text(j, i, _count(samples[i, j]), ha="center", va="center",
+                                  fontsize=8, color="tab:cyan")
+        for ax in axes[:, col]:
+            ax.set_xticks(range(len(etas)), [f"{e:g}" for e in etas])
+            ax.set_yticks(range(len(rs)), [f"{r:g}" for r in rs])
+            ax.set_xlabel("η (step size)")
+            ax.set_ylabel("r (smoothing radius)")
+            _mark(ax, etas, rs, paper, est, "paper", dict(marker="o", s=700, facecolors="none",
+                                                          edgecolors="red", linewidths=2))
+            _mark(ax, etas, rs, default, est, "default",
+                  dict(marker="s", s=900, facecolors="none", edgecolors="k", linewidths=1.5))
+    fig.colorbar(im0, ax=axes[0, :], shrink=0.8, label="stabilised rate")
+    fig.colorbar(im1, ax=axes[1, :], shrink=0.8, label="log10 samples (blank: never)")
+    s = points[0]["config"]["search"]
+    fig.suptitle(f"{plant}, {est}: {s['step']} step, J = {s['J']}, T = {s['T']}, "
+                 f"M = {s['M']}, {points[0]['config']['runs']} runs per method "
+                 f"(red circle: paper's η, r; black box: default preset's)", fontsize=9)
+    return [p for p in save(fig, out_dir / f"{plant.replace('-', '_')}_{est}_eta_r",
+                            formats=("png",))]
+
+
+def _mark(ax, etas, rs, search: dict, est: str, label: str, style: dict) -> None:
+    if search["estimator"] != est or search["eta"] not in etas or search["r"] not in rs:
+        return
+    ax.scatter([etas.index(search["eta"])], [rs.index(search["r"])], label=label, **style)
+
+
+def _pct(v: float) -> str:
+    return "—" if math.isnan(v) else f"{v:.0%}"
+
+
+def _count(v: float) -> str:
+    if math.isnan(v):
+        return "—"
+    if math.isinf(v):
+        return "never"
+    return f"{v / 1e3:.0f}k" if v < 1e6 else f"{v / 1e6:.2g}M"
+
+
+def _j_t_lines(groups: dict[str, list[dict]], plant: str, out_dir: Path) -> list[Path]:
+    base = groups.get(f"{plant}/two_point", [])
+    kind = (groups.get(f"{plant}/J") or groups.get(f"{plant}/T"))[0]["kind"]
+    paper, default = _presets(kind)
+    at_default = [p for p in base if p["config"]["search"]["eta"] == default["eta"]
+                  and p["config"]["search"]["r"] == default["r"]]
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), constrained_layout=True)
+    for col, key in enumerate(("J", "T")):
+        pts = sorted(groups.get(f"{plant}/{key}", []) + at_default,
+                     key=lambda p: p["config"]["search"][key])
+        xs = [p["config"]["search"][key] for p in pts]
+        for m in METHODS:
+            rate = [p["metrics"][m][0] for p in pts]
+            samples = [p["metrics"][m][1] for p in pts]
+            axes[0, col].plot(xs, rate, "o-", color=COLORS[m], label=TITLES[m])
+            axes[1, col].plot(xs, [s if math.isfinite(s) else np.nan for s in samples], "o-",
+                              color=COLORS[m], label=TITLES[m])
+        for ax in axes[:, col]:
+            ax.axvline(default[key], color="k", ls=":", lw=1, label=f"default {key}")
+            if paper[key] <= max(xs, default=0) * 1.5:
+                ax.axvline(paper[key], color="red", ls="--", lw=1, label=f"paper's {key}")
+            ax.set_xlabel(key)
+        axes[0, col].set_ylim(-0.05, 1.05)
+        axes[0, col].set_ylabel("stabilised rate")
+        axes[1, col].set_ylabel("median samples to 98 % (gap: never)")
+        axes[1, col].set_ylim(bottom=0)
+        axes[0, col].set_title(f"{plant}: two-point, default η and r, vs {key}"
+                               + ("" if paper[key] <= max(xs, default=0) * 1.5
+                                  else f" (paper's {key} = {paper[key]})"))
+    axes[0, 0].legend(fontsize=8)
+    return save(fig, out_dir / f"{plant.replace('-', '_')}_J_T", formats=("png",))

@@ -1,0 +1,260 @@
+"""``hybridpg sweep``: validation, identical results whatever the schedule, crash-safe resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hybridpg_mj.__main__ import main
+from hybridpg_mj.experiments import sweep
+
+ISSUE_EXAMPLE = """\
+[[experiment]]
+kind = "pendulum"
+plant = "cartpole"
+preset = "default"
+runs = 4
+seed = 3
+set = { "search.M" = 8 }
+grid = { "search.eta" = [5e-4, 1e-3], "search.r" = [1e-3, 1e-2] }
+"""
+
+# 8 units of a fraction of a second each: two seeds x four (eta, r) points
+TINY = """\
+description = "tiny synthetic sweep (tests)"
+[[experiment]]
+kind = "synthetic"
+name = "tiny"
+runs = 1
+ells = [0.02]
+set = { "search.M" = 12 }
+grid = { seed = [0, 1], "search.eta" = [5e-4, 2e-3], "search.r" = [1e-3, 1e-2] }
+"""
+TINY_UNITS = 8
+
+
+def _file(tmp_path: Path, text: str, name: str = "sweep.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> Path:
+    """The tiny sweep file and its uninterrupted reference run (one worker, in process)."""
+    d = tmp_path_factory.mktemp("tiny")
+    path = _file(d, TINY)
+    assert main(["sweep", str(path), "--out", str(d / "ref"), "--workers", "1", "--quiet"]) == 0
+    return path
+
+
+def _summary(out: Path) -> str:
+    return (out / "summary.json").read_text()
+
+
+def test_issue_example_plans_as_written(tmp_path, capsys):
+    path = _file(tmp_path, ISSUE_EXAMPLE)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--print-plan"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 5 and out[-1].startswith("4 units")
+    # 2 methods x 4 runs x M = 8 x 8 rollouts (two-point, J = 4) x T = 600
+    assert all("budget=307,200" in line for line in out[:4])
+    assert "search.eta=0.0005 search.r=0.01" in out[1]
+    assert not (tmp_path / "o").exists()
+    units = sweep.load_plan(path).units
+    assert [u.config["search"]["M"] for u in units] == [8] * 4
+    assert {(u.config["search"]["eta"], u.config["search"]["r"]) for u in units} == {
+        (5e-4, 1e-3), (5e-4, 1e-2), (1e-3, 1e-3), (1e-3, 1e-2)}
+    assert all(u.config["plant"] == "cartpole" and u.config["seed"] == 3 for u in units)
+
+
+BAD = {
+    "unknown key": ('[[experiment]]\nkind = "pendulum"\nplnt = "cartpole"\n', "plnt"),
+    "unknown dotted key": ('[[experiment]]\nkind = "synthetic"\nset = { "search.etaa" = 1 }\n',
+                           "search.etaa"),
+    "unknown top-level key": ('[[experimnt]]\nkind = "synthetic"\n', "experimnt"),
+    "empty grid": ('[[experiment]]\nkind = "synthetic"\ngrid = {}\n', "grid"),
+    "grid key without values": ('[[experiment]]\nkind = "synthetic"\n'
+                                'grid = { "search.eta" = [] }\n', "search.eta"),
+    "wrong type": ('[[experiment]]\nkind = "pendulum"\nruns = "4"\n', "runs"),
+    "wrong type in grid": ('[[experiment]]\nkind = "synthetic"\n'
+                           'grid = { "search.r" = [1e-3, "big"] }\n', "search.r"),
+    "grid not a list": ('[[experiment]]\nkind = "synthetic"\ngrid = { "search.r" = 0.1 }\n',
+                        "search.r"),
+    "out of range": ('[[experiment]]\nkind = "synthetic"\nruns = 0\n', "runs"),
+    "unknown kind": ('[[experiment]]\nkind = "pendulm"\n', "kind"),
+    "unknown preset": ('[[experiment]]\nkind = "synthetic"\npreset = "fast"\n', "preset"),
+    "no experiment": ('description = "nothing"\n', "experiment"),
+    "not TOML": ("[[experiment\n", "not valid toml"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_sweep_files_exit_2_and_write_nothing(tmp_path, capsys, case):
+    text, key = BAD[case]
+    path = _file(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("hybridpg: error: ")
+    assert key in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.toml"]
+
+
+def test_one_and_two_workers_give_the_same_summary(tiny, tmp_path):
+    out = tmp_path / "two"
+    assert main(["sweep", str(tiny), "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    assert _summary(out) == _summary(tiny.parent / "ref")
+    summary = json.loads(_summary(out))
+    assert summary["units"] == TINY_UNITS and len(summary["points"]) == TINY_UNITS
+    point = summary["points"][-1]
+    assert point["grid"] == {"seed": 1, "search.eta": 2e-3, "search.r": 1e-2}
+    assert point["overrides"]["runs"] == 1 and point["overrides"]["search.M"] == 12
+    assert point["summary"]["seed"] == 1 and point["summary"]["methods"]["hybrid"]
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["workers"] == 2 and len({u["pid"] for u in timing["units"].values()}) == 2
+
+
+def test_thread_pool_gives_the_same_summary(tiny, tmp_path):
+    out = tmp_path / "threads"
+    assert main(["sweep", str(tiny), "--out", str(out), "--workers", "2", "--local-pool",
+                 "thread", "--quiet"]) == 0
+    assert _summary(out) == _summary(tiny.parent / "ref")
+
+
+def _run_in_subprocess(path: Path, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "hybridpg_mj", "sweep", str(path), "--out",
+                             str(out), "--quiet", *extra],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_sigkill_then_resume_gives_the_uninterrupted_summary(tiny, tmp_path, workers):
+    out = tmp_path / "killed"
+    proc = _run_in_subprocess(tiny, out, "--workers", workers)
+    units = out / "units"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if units.is_dir() and len(list(units.glob("*.json"))) >= 2:
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the sweep ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(1.2)  # orphaned pool workers notice their parent is gone
+    finished = {p.name: p.stat().st_ino for p in units.glob("*.json")}
+    assert 2 <= len(finished) < TINY_UNITS
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "partial" and manifest["units"] == TINY_UNITS
+    assert not (out / "summary.json").exists()
+
+    assert main(["sweep", str(tiny), "--out", str(out)]) == 2  # refuses without --resume
+    assert main(["sweep", str(tiny), "--out", str(out), "--resume", "--quiet"]) == 0
+    assert _summary(out) == _summary(tiny.parent / "ref")
+    after = {p.name: p.stat().st_ino for p in units.glob("*.json")}
+    assert len(after) == TINY_UNITS  # no unit lost
+    assert all(after[name] == ino for name, ino in finished.items())  # none run twice
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["units_run"] + len(finished) == TINY_UNITS
+    assert timing["units_skipped"] == len(finished)
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+    assert not list(out.rglob(".*.tmp-*"))
+
+
+def test_resume_refuses_another_plan_and_force_starts_over(tiny, tmp_path, capsys):
+    out = tmp_path / "o"
+    other = _file(tmp_path, TINY.replace('"search.M" = 12', '"search.M" = 3'), "other.toml")
+    assert main(["sweep", str(other), "--out", str(out), "--quiet", "--workers", "1"]) == 0
+    capsys.readouterr()
+    assert main(["sweep", str(tiny), "--out", str(out), "--resume"]) == 2
+    assert "different sweep plan" in capsys.readouterr().err
+    assert main(["sweep", str(tiny), "--out", str(out), "--force", "--quiet", "--workers",
+                 "1"]) == 0
+    assert _summary(out) == _summary(tiny.parent / "ref")
+
+
+def test_refuses_a_directory_it_did_not_write(tiny, tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    assert main(["sweep", str(tiny), "--out", str(out), "--force"]) == 2
+    assert "not written by hybridpg" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "keep me"
+
+
+def test_ray_missing_is_one_line_naming_the_extra(tiny, tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    assert main(["sweep", str(tiny), "--out", str(tmp_path / "o"), "--backend", "ray"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'hybridpg_mj[ray]'" in err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.mark.ray
+def test_ray_gives_the_local_summary(tiny, tmp_path, local_ray):
+    out = tmp_path / "ray"
+    assert main(["sweep", str(tiny), "--out", str(out), "--backend", "ray", "--quiet"]) == 0
+    assert _summary(out) == _summary(tiny.parent / "ref")
+    assert local_ray.is_initialized()  # a running instance is joined, not shut down
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["backend"] == "ray" and timing["units_run"] == TINY_UNITS
+
+
+def test_a_pendulum_unit_does_not_depend_on_rollout_threads():
+    """The pendulum's MuJoCo rollouts are threaded: a unit's summary is the same on 1 and 2
+    threads (so on any worker count)."""
+    doc = {"experiment": "pendulum", **sweep.to_dict(
+        sweep.from_dict(__import__("hybridpg_mj.experiments.pendulum", fromlist=["_"])
+                        .PendulumConfig, {"plant": "cartpole", "runs": 2,
+                                          "search": {"M": 3}}))}
+    one = sweep.execute_unit("pendulum", doc, 1)
+    two = sweep.execute_unit("pendulum", doc, 2)
+    assert one["error"] is None and one["timing"]["threads"] == 1
+    assert two["timing"]["threads"] == 2
+    assert json.dumps(one["summary"]) == json.dumps(two["summary"])
+
+
+MAPS = """\
+[[experiment]]
+kind = "synthetic"
+name = "synthetic/two_point"
+runs = 1
+ells = [0.04]
+set = { "search.M" = 5 }
+grid = { "search.eta" = [1e-3, 1e-2], "search.r" = [1e-3, 1e-2] }
+[[experiment]]
+kind = "synthetic"
+name = "synthetic/J"
+runs = 1
+ells = [0.04]
+set = { "search.M" = 5 }
+grid = { "search.J" = [2] }
+"""
+
+
+def test_sensitivity_runner_draws_the_maps(tmp_path):
+    path = _file(tmp_path, MAPS)
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, str(root / "runners" / "sensitivity.py"), "--sweep",
+                           str(path), "--out", str(tmp_path / "s"), "--workers", "1",
+                           "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    names = sorted(Path(line).name for line in proc.stdout.split())
+    assert names == ["synthetic_J_T.png", "synthetic_two_point_eta_r.png"]
+    assert all((tmp_path / "s" / "figures" / n).stat().st_size > 0 for n in names)
