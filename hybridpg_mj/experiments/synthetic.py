@@ -1,5 +1,10 @@
 """The synthetic experiments of the paper's Section 4.1 (Figure 3): hybrid vs model-free.
 
+(About 570 lines, kept together on purpose: the generator, the config, the run and the
+metrics of one figure share their indexing of systems and runs; the batched plant, the
+Newton reference and the report live in ``plants/synthetic.py``, ``search/newton.py`` and
+``synthetic_report.py``.)
+
 The generator (Section 4.1): ``n = p = 2``; ``A`` and ``B`` have i.i.d. ``N(0, 1)`` entries
 and ``A`` is rescaled to spectral radius 0.5; the initial distribution is uniform over two
 fixed states drawn from ``N(0, I)`` and rescaled to norm 2; ``Q = 2 I``, ``R = I``;
@@ -18,36 +23,26 @@ every run is one batch for the rollout engine.
 
 Metrics (per run, then median and 25–75 % band per ``ℓ`` and method):
 
-* improvement over LQR ``(C(K_lin) − C(K_M)) / C(K_lin)``, ``−inf`` for a failed run;
-* samples to converge: the search samples used when ``C(K_m)`` first comes within
-  ``converge_rtol`` (relative) of the system's reference optimum ``C_ref`` and stays there
-  until ``M``; ``inf`` for a failed run or one that never settles.  ``C_ref`` is the
-  smallest cost known for the system: the damped-Newton optimum :func:`reference_optima`
-  started at ``K_lin``, or any cost either method reached, whichever is lower.
-  A hybrid run whose ``K_lin`` is already within the tolerance needs 0 samples.
+* improvement over LQR ``(C(K_lin) − C(K_M)) / C(K_lin)`` of the final iterate, ``−inf``
+  for a failed run (``experiments.common.improvement``);
+* samples to converge: the search samples used when ``C(K_m)`` first reaches
+  ``converge_fraction`` (98 %) of ``C(K_lin) − C_ref``; ``inf`` for a failed run or one
+  that never does, ``nan`` where ``K_lin`` does not stabilise the system.  ``C_ref`` is
+  the smallest cost known for the system: the damped-Newton optimum
+  (:mod:`hybridpg_mj.search.newton`) from ``K_lin`` and from 0, or any cost either method
+  reached, whichever is lower.
 
-Horizons: the search rollouts use the preset's ``T = 50``; ``C(K_m)`` is evaluated at
-``eval_T = 100``, where the criterion ``‖x_T‖ ≤ 1e-3 ‖x_0‖`` is met by every closed loop
-with a spectral radius up to ~0.93 (ρ(A − B K_lin) ≤ 0.65 here).  Raising ``eval_T`` to
-400 changes no verdict: the K_lin that fail (0 % of systems for ℓ ≤ 0.048, 4–8 % for
-ℓ ≥ 0.059 at seed 0) are stuck at spurious equilibria near ``x_i ≈ 1.7–1.9``, where
-``1 − 0.9 sin x`` is small and ``f(x)/x`` approaches ``10 ℓ``.
+Horizons: the search rollouts use the preset's ``T = 50``; ``C(K_m)`` and the verdict
+use ``verdict.horizon_s = 100`` (the family's step is 1, so seconds are steps), extended
+up to 400 for undecided gains.  The verdict's linear model is the true linearisation
+``(A + ℓ I, B)`` (``f'(0) = ℓ I``), its remainder bound measured per system.
 
-Presets (measured at seeds 0 and 1, 10–20 systems per ℓ, M = 200):
+Presets (why these values, and what they measure: the README, "Figure 3"):
 
-* ``paper``: one-point, η = 0.01, r = 0.001, J = 10, T = 50, M = 200.  Every run fails
-  at ``K_1``: the one-point estimate ``(d / r²) Ĉ U`` has norm ``≈ d Ĉ / (r √J)`` ≈ 4e3–3e4
-  for ``Ĉ ≈ 10``, so the first step has Frobenius norm 40–300.  η = 1e-4 and 1e-5 fail the
-  same way; η = 1e-6 survives but random-walks (median final cost above LQR's).
-* ``default``: two-point over a full orthogonal frame (J = d = 4, 8 rollouts, 80 % of the
-  paper's sample budget), heavy-ball momentum η = 5e-4, β = 0.9, updates clipped to 0.02.
-  The Hessians of ``C`` at ``K*`` span ``h_max ∈ [10, 1400]`` (median 57) and ``μ`` down to
-  0.015, so a fixed η = 0.01 overshoots where ``h > 200`` (6 of 80 hybrid runs failed
-  after K_0) and η = 0.002 is slow; Adam (η = 0.01) and normalised steps never failed but
-  converged less often; momentum with clipping converged (within 1e-3 of ``C_ref``) most
-  often for both methods, and failed after ``K_0`` in 1 of 800 runs of the full sweep
-  (seed 0, 50 systems per ℓ: a model-free run at ``K_2``).
-
+* ``paper``: one-point, η = 0.01, r = 0.001, J = 10, T = 50, M = 200 (fails at ``K_1``:
+  the first step has Frobenius norm ≈ d Ĉ / (r √J), tens to hundreds);
+* ``default``: two-point over a full orthogonal frame (J = d = 4), heavy-ball momentum
+  η = 1e-3, β = 0.9, updates clipped to 0.05, M = 200.
 * ``natural`` / ``natural-plain`` (issue 12): the Gauss–Newton step of the paper's linear
   part ``(A, B)`` (``Problem.linear_model``, the model ``K_lin`` came from), damped to 0.2,
   on the model control-variate / the plain two-point estimate (see :func:`natural_search`).

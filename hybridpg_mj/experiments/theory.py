@@ -1,5 +1,8 @@
 """Theorem 1 of the paper, in numbers: the constants of Assumptions 1–4 and the bounds on ℓ.
 
+(About 430 lines: the constants of four assumptions, the three bounds built from them and
+the empirical threshold they are compared with are one derivation, kept in one place.)
+
 For a system ``x' = A x + B u + f(x)`` with cost ``(Q, R)`` and a finite initial support,
 :func:`assumption_constants` computes what can be computed:
 
