@@ -1,7 +1,8 @@
 """The ``hybridpg`` command line.
 
-Subcommands: ``linearize``, ``cost``, ``bench`` (core engine), ``pendulum`` (Figure 4),
-``synthetic`` (Figure 3), ``landscape`` (Figures 1, 2, 5).  Bad input prints one line
+Subcommands: ``linearize``, ``cost``, ``plants`` (task cards), ``bench`` (core engine),
+``pendulum`` (Figure 4), ``mismatch`` (wrong models), ``synthetic`` (Figure 3),
+``landscape`` (Figures 1, 2, 5).  Bad input prints one line
 ``hybridpg: error: ...`` on stderr and exits with status 2; nothing is written.
 """
 
@@ -30,11 +31,26 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parse_matrix(text: str, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    """Parse a JSON array of the given shape with finite entries."""
+    """Parse a JSON array of the given shape with finite entries (numbers only: strings,
+    booleans and nulls are refused, not converted)."""
     try:
-        value = np.asarray(json.loads(text), dtype=float)
-    except (json.JSONDecodeError, ValueError, TypeError):
+        data = json.loads(text)
+    except json.JSONDecodeError:
         raise InputError(f"{name} is not a JSON array of numbers: {text!r}") from None
+
+    def numbers_only(v) -> bool:
+        if isinstance(v, list):
+            return all(numbers_only(e) for e in v)
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    if not numbers_only(data):
+        raise InputError(f"{name} must hold numbers only (no strings, booleans or null): "
+                         f"{text!r}")
+    try:
+        value = np.asarray(data, dtype=float)
+    except (ValueError, TypeError):
+        raise InputError(f"{name} is not a rectangular JSON array of numbers: {text!r}"
+                         ) from None
     if value.shape != shape:
         raise InputError(f"{name} must have shape {list(shape)}, got {list(value.shape)}")
     if not np.all(np.isfinite(value)):
@@ -50,13 +66,30 @@ def _weights(args: argparse.Namespace, n: int, p: int) -> tuple[np.ndarray, np.n
     return check_weights(np.diag(q), np.diag(r), n, p)
 
 
+def _card(args: argparse.Namespace):
+    from hybridpg_mj.plants import task, user_card
+
+    return user_card(args.model) if args.model else task(args.plant)
+
+
 def _plant(args: argparse.Namespace):
-    """The plant of ``--plant``, with ``--mjcf`` for a MuJoCo plant."""
-    if args.mjcf is None:
-        return make_plant(args.plant)
-    if args.plant != "cartpole":
+    """The plant of ``--plant`` (``--mjcf``: another file with the card's joint names) or
+    of ``--model`` (any MJCF file); its notices go to stderr, one line each."""
+    from hybridpg_mj.plants import make_model_plant
+
+    if args.model is not None:
+        if args.mjcf is not None:
+            raise InputError("--model and --mjcf are exclusive (--model takes any MJCF file)")
+        plant = make_model_plant(args.model, integrator=args.integrator)
+    elif args.mjcf is None:
+        plant = make_plant(args.plant, integrator=args.integrator)
+    elif _card(args).source is None:
         raise InputError(f"--mjcf applies to MuJoCo plants only, not to {args.plant!r}")
-    return make_plant(args.plant, path=args.mjcf)
+    else:
+        plant = make_plant(args.plant, path=args.mjcf, integrator=args.integrator)
+    for notice in plant.notices:
+        print(f"hybridpg: notice: {notice}", file=sys.stderr)
+    return plant
 
 
 MAX_T = 1_000_000
@@ -116,17 +149,24 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     sol = lqr(A, B, Q, R)
     out = {"plant": plant.name, "dt": plant.dt, "A": A, "B": B, "K_lin": sol.K, "P": sol.P,
            "spectral_radius": sol.spectral_radius}
+    if args.describe:
+        out["state"], out["input"] = plant.state_names(), plant.input_names()
+        out["equilibrium"] = {k: v for k, v in plant.describe().items()
+                              if k in ("qpos_eq", "ctrl_eq", "input_limits", "integrator")}
     print(dumps(out, indent=None if args.json else 2))
     return 0
 
 
 def cmd_cost(args: argparse.Namespace) -> int:
     from hybridpg_mj.control import linearize
+    from hybridpg_mj.plants.tasks import default_x0
     from hybridpg_mj.verdict import VerdictConfig, fixed_windows, judge, plant_local_model
 
     plant = _plant(args)
+    card = _card(args)
     K = parse_matrix(args.K, "--K", (plant.p, plant.n))
-    x0 = parse_matrix(args.x0, "--x0", (plant.n,)) if args.x0 else np.array(PAPER_X0)
+    x0 = (parse_matrix(args.x0, "--x0", (plant.n,)) if args.x0
+          else np.array(card.x0 if card.x0 is not None else default_x0(plant)))
     if not np.linalg.norm(x0) > 0:
         raise InputError("--x0 must not be the equilibrium (all zeros)")
     Q, R = _weights(args, plant.n, plant.p)
@@ -169,9 +209,46 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plants(args: argparse.Namespace) -> int:
+    """List the task cards (``--json``: one JSON object)."""
+    from hybridpg_mj.plants import TASKS
+
+    cards = []
+    for card in TASKS.values():
+        entry = {"name": card.name, "label": card.label, "source": card.source_text(),
+                 "x0": card.x0, "q": card.q or "ones", "r": card.r or "ones",
+                 "box": card.box if card.box is not None else (
+                     {"relative": card.box_relative} if card.box_relative is not None
+                     else {"sign_rule_scale": card.box_scale}),
+                 "horizon_s": card.horizon_s, "extra": card.extra, "notes": card.notes}
+        try:
+            plant = card.build()
+            entry.update(available=True, n=plant.n, p=plant.p, dt=plant.dt,
+                         state=plant.state_names(), input=plant.input_names())
+        except InputError as err:
+            entry.update(available=False, why=str(err))
+        cards.append(entry)
+    if args.json:
+        print(dumps({"plants": cards}))
+        return 0
+    for c in cards:
+        where = (f"n={c['n']} p={c['p']} dt={c['dt']:g} s; state {', '.join(c['state'])}"
+                 if c["available"] else f"not available: {c['why']}")
+        print(f"{c['name']:<30} {c['label']}\n{'':<30} {c['source']}\n{'':<30} {where}\n"
+              f"{'':<30} x0 = {list(c['x0'])}; {c['notes']}")
+    return 0
+
+
 def _add_plant(p: argparse.ArgumentParser) -> None:
+    from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
+
     p.add_argument("--plant", default=DEFAULT_PLANT, help=f"one of: {', '.join(PLANTS)}")
-    p.add_argument("--mjcf", default=None, help="MJCF file for a MuJoCo plant (default: shipped)")
+    p.add_argument("--mjcf", default=None,
+                   help="another MJCF file for the plant's card (its joint names)")
+    p.add_argument("--model", default=None,
+                   help="any MJCF file: state = all hinge/slide joints (overrides --plant)")
+    p.add_argument("--integrator", default=None, choices=INTEGRATORS,
+                   help="integrator used instead of RK4 (default Euler)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -186,12 +263,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--q", help="diagonal of Q as a JSON list (default: ones)")
     p.add_argument("--r", help="diagonal of R as a JSON list (default: ones)")
     p.add_argument("--json", action="store_true", help="one-line JSON")
+    p.add_argument("--describe", action="store_true",
+                   help="also the state and input names and the equilibrium")
     p.set_defaults(func=cmd_linearize)
 
     p = sub.add_parser("cost", help="closed-loop cost of one gain u = -K x")
     _add_plant(p)
     p.add_argument("--K", required=True, help="gain as a JSON nested list, shape (p, n)")
-    p.add_argument("--x0", help=f"initial state as a JSON list (default {PAPER_X0})")
+    p.add_argument("--x0", help=f"initial state as a JSON list (default: the plant's card; "
+                                f"cartpole {PAPER_X0})")
     p.add_argument("--T", type=_horizon, default=None,
                    help=f"horizon of the cost in steps (<= {MAX_T}); overrides --horizon")
     p.add_argument("--horizon", type=_seconds, default=100.0,
@@ -204,6 +284,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--r", help="diagonal of R as a JSON list (default: ones)")
     p.add_argument("--json", action="store_true", help="JSON output (the only format)")
     p.set_defaults(func=cmd_cost)
+
+    p = sub.add_parser("plants", help="the registered plants and their task cards")
+    p.add_argument("--json", action="store_true", help="one-line JSON")
+    p.set_defaults(func=cmd_plants)
 
     p = sub.add_parser("bench", help="engine vs open-loop vs Python-loop env-steps/s")
     p.add_argument("--batch", type=_positive_int, default=512)

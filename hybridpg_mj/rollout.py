@@ -7,7 +7,9 @@ It can be advanced in chunks (the verdict in :mod:`hybridpg_mj.verdict` extends 
 horizon of the loops it has not decided yet) and only on chosen rows.
 
 The cost is Algorithm 2's ``Σ_{t=0}^{T} (x_tᵀ Q x_t + u_tᵀ R u_t)`` with ``u_t = -K x_t``:
-``T + 1`` terms and ``T`` transitions (the samples a rollout costs).
+``T + 1`` terms and ``T`` transitions (the samples a rollout costs).  A plant with
+``input_limits`` (a saturating actuator) gets ``u_t`` clipped to them, and the cost and
+the recorded inputs are those of the clipped, applied input.
 
 A loop has *diverged* when a state leaves ``|x_t,i| ≤ bound · max(1, ‖x_0‖_∞)`` or is not
 finite, or when the simulator faulted (MuJoCo resets a simulation whose accelerations
@@ -118,6 +120,7 @@ class ClosedLoop:
         self.t = np.zeros(self.b, dtype=np.int64)
         """``(b,)`` transitions simulated so far, per system."""
         self.alive = np.ones(self.b, dtype=bool)
+        self._limits = plant.input_limits  # u is clipped to the applied input's box
         self._acc_x = np.zeros((self.b, self.n))  # Σ_t x_t ⊙ (Q x_t), summed over columns later
         self._acc_u = np.zeros((self.b, self.p))
 
@@ -154,6 +157,8 @@ class ClosedLoop:
                 for j in range(1, n):
                     u += cols[j] * x[:, j : j + 1]
                 np.negative(u, out=u)
+                if self._limits is not None:
+                    np.clip(u, self._limits[0], self._limits[1], out=u)
                 if not everyone:
                     u[~alive] = 0.0  # a diverged system is parked at the origin with u = 0
                 if accumulate and (t < steps or final_term):

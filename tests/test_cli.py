@@ -55,12 +55,28 @@ def test_cost_of_k_lin_and_of_zero(capsys):
         (["cost", "--plant", "cartpole-analytic", "--mjcf", "x.xml", "--K", "[[1, 2, 3, 4]]"],
          "MuJoCo plants only"),
         (["bench", "--threads", "100000"], "<="),
+        (["cost", "--K", '[[1, 2, 3, "4"]]'], "numbers only"),
+        (["cost", "--K", "[[1, 2, 3, true]]"], "numbers only"),
+        (["cost", "--K", "[[1, 2, 3, 4]]", "--x0", "[0, 0, 0, 0]"], "equilibrium"),
+        (["cost", "--K", "[[1, 2, 3, 4]]", "--horizon", "0"], "> 0 seconds"),
+        (["cost", "--K", "[[1, 2, 3, 4]]", "--max-horizon", "inf"], "finite"),
+        (["cost", "--K", "[[1, 2, 3, 4]]", "--tol", "1.5"], "(0, 1)"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, needle):
     code, out, err = run(capsys, *argv)
     assert code == 2 and out == ""
     assert len(err.strip().splitlines()) == 1 and needle in err
+
+
+def test_mjcf_with_a_zero_time_step_is_refused(tmp_path, capsys):
+    path = tmp_path / "zero.xml"
+    path.write_text('<mujoco><option timestep="0"/><worldbody><body><joint name="s" '
+                    'type="slide" axis="1 0 0"/><geom size="0.1" mass="1"/></body>'
+                    '</worldbody><actuator><motor joint="s"/></actuator></mujoco>')
+    code = main(["cost", "--model", str(path), "--K", "[[1, 1]]"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "timestep must be > 0" in err[0]
 
 
 def test_malformed_mjcf_names_the_file(capsys, tmp_path):

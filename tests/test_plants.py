@@ -112,11 +112,14 @@ def test_state_is_looked_up_by_name(tmp_path):
              '<inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body>\n    ')
     shifted = tmp_path / "shifted.xml"
     shifted.write_text(xml.replace('<body name="cart"', dummy + '<body name="cart"', 1))
-    plant = MujocoPlant(shifted, ("slider", "hinge"), ("force",))
-    assert list(plant.qpos_ids) == [1, 2] and list(plant.qvel_ids) == [1, 2]
+    # the state covers every degree of freedom, so the spinner is in it (last, by name)
+    plant = MujocoPlant(shifted, ("slider", "hinge", "spin"), ("force",))
+    assert list(plant.qpos_ids) == [1, 2, 0] and list(plant.qvel_ids) == [1, 2, 0]
     base = make_plant("cartpole")
     x = np.array([[0.1, 0.3, -0.2, 0.4]])
-    np.testing.assert_array_equal(plant.step(x, np.ones((1, 1))), base.step(x, np.ones((1, 1))))
+    x6 = np.array([[0.1, 0.3, 0.0, -0.2, 0.4, 0.0]])
+    np.testing.assert_array_equal(plant.step(x6, np.ones((1, 1)))[:, [0, 1, 3, 4]],
+                                  base.step(x, np.ones((1, 1))))
 
 
 def test_bad_mjcf_is_an_input_error(tmp_path):

@@ -86,7 +86,7 @@ def test_rrd_verifies(pendulum_rrd):
 def test_entity_tree_and_k_iterates_match_runs_jsonl(pendulum_rrd):
     ch = chunks(pendulum_rrd / "recording.rrd")
     for expected in ("/summary/hybrid/median", "/summary/model_free/p90", "/summary/k_star",
-                     "/cartpole/lqr/cart", "/cartpole/hybrid/cart/pole", "/cartpole/lqr/x",
+                     "/cartpole/lqr/geoms/cart", "/cartpole/hybrid/geoms/pole", "/cartpole/lqr/x",
                      "/cartpole/model_free/u", "/cartpole/lqr/tip_path", "/runs/hybrid/K/0_0",
                      "/runs/model_free/cost", "/runs/hybrid/outcome",
                      "/runs/model_free/grad_norm", "/outcomes/hybrid", "/legend"):

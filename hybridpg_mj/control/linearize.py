@@ -1,4 +1,4 @@
-"""Linear models ``(A, B)`` of a plant at its equilibrium (the origin).
+"""Linear models ``(A, B)`` of a plant at its equilibrium (the origin of its state).
 
 Three routes, all giving the discrete-time pair at the plant's time step:
 
@@ -37,16 +37,22 @@ def identify_least_squares(
     rng: np.random.Generator,
     samples: int = 200,
     scale: float = 1e-3,
+    noise: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares ``(A, B)`` from ``samples`` one-step transitions near the origin.
 
-    States and inputs are drawn ``N(0, scale²)``; ``x' ≈ A x + B u`` is solved by
-    ``numpy.linalg.lstsq``.  On a linear plant it recovers ``(A, B)`` to rounding error;
-    on a nonlinear one the bias is ``O(scale)`` (the residual ``f`` is at least quadratic).
+    States and inputs are drawn ``N(0, scale²)``; each measured next state gets Gaussian
+    noise ``N(0, noise²)`` (drawn after the excitation, so ``noise = 0`` gives the same
+    fit as before); ``x' ≈ A x + B u`` is solved by ``numpy.linalg.lstsq``.  On a linear
+    plant without noise it recovers ``(A, B)`` to rounding error; on a nonlinear one the
+    bias is ``O(scale)`` (the residual ``f`` is at least quadratic), and noise adds an
+    error ``≈ noise / (scale √samples)``.
     """
     n, p = plant.n, plant.p
     X = scale * rng.standard_normal((samples, n))
     U = scale * rng.standard_normal((samples, p))
     Xn = plant.step(X, U)
+    if noise > 0:
+        Xn = Xn + noise * rng.standard_normal(Xn.shape)
     theta, *_ = np.linalg.lstsq(np.concatenate([X, U], axis=1), Xn, rcond=None)
     return theta[:n].T, theta[n:].T

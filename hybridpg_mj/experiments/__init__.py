@@ -7,5 +7,6 @@ def cli_commands() -> list:
 
     return [lambda sub: commands.register(sub, "pendulum"),
             lambda sub: commands.register(sub, "synthetic"),
+            lambda sub: commands.register(sub, "mismatch"),
             lambda sub: commands.register(sub, "landscape"),
             sweep.register_sweep, commands.register_plot]

@@ -49,21 +49,74 @@ THREADS = Shortcut("--threads", "threads", _int_in(1, MAX_THREADS), "rollout thr
 # ----------------------------------------------------------------------------- registry
 
 
+def _plant_shortcuts() -> tuple[Shortcut, ...]:
+    """``--plant``, ``--model``, ``--integrator``, ``--linear-model``: the plant flags every
+    plant experiment takes."""
+    from hybridpg_mj.experiments.pendulum import LINEAR_MODELS
+    from hybridpg_mj.plants import PLANTS
+    from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
+
+    return (Shortcut("--plant", "plant", _choice(list(PLANTS)),
+                     "registered plant (hybridpg plants)"),
+            Shortcut("--model", "model", _mjcf_file, "a user MJCF file (overrides --plant)"),
+            Shortcut("--integrator", "integrator", _choice(list(INTEGRATORS)),
+                     "integrator used instead of RK4 (default Euler)"),
+            Shortcut("--linear-model", "linear_model", _choice(list(LINEAR_MODELS)),
+                     "(A, B) for K_lin: finite differences, least squares, or a wrong "
+                     "(nominal) model"))
+
+
+def _mjcf_file(text: str) -> str:
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"MJCF file not found: {text}")
+    return str(path.resolve())
+
+
+def _plant_out(c) -> str:
+    return Path(c.model).stem if c.model else c.plant
+
+
+def _with_notices(run):
+    """``run`` that first prints the plant's notices (e.g. an integrator switched), one
+    line each on stderr: the experiment's compute function itself never prints."""
+    def wrapped(config, progress=None):
+        import sys
+
+        from hybridpg_mj.experiments.pendulum import build_plant
+
+        for notice in build_plant(config).notices:
+            print(f"hybridpg: notice: {notice}", file=sys.stderr, flush=True)
+        return run(config, progress)
+
+    return wrapped
+
+
 def _pendulum() -> Experiment:
     from hybridpg_mj.experiments import pendulum as pend
     from hybridpg_mj.experiments import pendulum_report as rep
-    from hybridpg_mj.plants import PLANTS
 
     return Experiment(
-        name="pendulum", help="Figure 4: hybrid vs model-free on the cart-pole",
-        config_type=pend.PendulumConfig, presets=pend.CONFIG_PRESETS, run=pend.run_pendulum,
+        name="pendulum", help="Figure 4: hybrid vs model-free on a pendulum plant",
+        config_type=pend.PendulumConfig, presets=pend.CONFIG_PRESETS,
+        run=_with_notices(pend.run_pendulum),
         report=rep.report, summarise=pend.summary, table=rep.table,
-        default_out=lambda c: Path("results") / f"pendulum-{c.plant}-{c.preset}",
+        default_out=lambda c: Path("results") / f"pendulum-{_plant_out(c)}-{c.preset}",
         iterations=lambda c: c.search.M,
-        shortcuts=(Shortcut("--plant", "plant", _choice(list(PLANTS)), "registered plant"),
-                   Shortcut("--linear-model", "linear_model", _choice(["fd", "lstsq"]),
-                            "(A, B) for K_lin: finite differences, or least squares"),
-                   RUNS, SEED, ITERATIONS, THREADS))
+        shortcuts=(*_plant_shortcuts(), RUNS, SEED, ITERATIONS, THREADS))
+
+
+def _mismatch() -> Experiment:
+    from hybridpg_mj.experiments import mismatch as mm
+
+    return Experiment(
+        name="mismatch", help="hybrid warm starts from wrong or identified models",
+        config_type=mm.MismatchConfig, presets=mm.CONFIG_PRESETS,
+        run=_with_notices(mm.run_mismatch), report=mm.report, summarise=mm.summary,
+        table=mm.table,
+        default_out=lambda c: Path("results") / f"mismatch-{_plant_out(c)}-{c.preset}",
+        iterations=mm.iterations,
+        shortcuts=(*_plant_shortcuts()[:3], RUNS, SEED, ITERATIONS, THREADS))
 
 
 def _synthetic() -> Experiment:
@@ -92,7 +145,8 @@ def _landscape() -> Experiment:
                    Shortcut("--quick", "quick", None, "coarse grids (for tests)")))
 
 
-EXPERIMENTS = {"pendulum": _pendulum, "synthetic": _synthetic, "landscape": _landscape}
+EXPERIMENTS = {"pendulum": _pendulum, "synthetic": _synthetic, "landscape": _landscape,
+               "mismatch": _mismatch}
 
 
 def _choice_int(options: list[int]):
@@ -229,6 +283,9 @@ def _recorder(name: str, args: argparse.Namespace, path: Path, config):
     sinks = sinks_from_args(args, path)
     if sinks is None or name == "landscape":  # a landscape is recorded after the fact
         return None
+    if name not in ("pendulum", "synthetic"):
+        raise InputError(f"{name} has no Rerun recording; drop --rerun/--rerun-connect/"
+                         "--rerun-serve")
     cls = PendulumRecorder if name == "pendulum" else SyntheticRecorder
     return cls.for_config(sinks, config, verdict=to_dict(config.verdict))
 

@@ -72,6 +72,12 @@ class CartPoleAnalytic(NumpyPlant):
         self.params = params
         self.dt = float(dt)
 
+    def state_names(self) -> list[str]:
+        return ["y [m]", "phi [rad]", "y_dot [m/s]", "phi_dot [rad/s]"]
+
+    def input_names(self) -> list[str]:
+        return ["F [N]"]
+
     def transition(
         self, X: np.ndarray, U: np.ndarray, rows: np.ndarray | None = None
     ) -> np.ndarray:

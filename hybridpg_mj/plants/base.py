@@ -1,9 +1,13 @@
 """The plant interface: a batched discrete-time system ``x_{t+1} = F(x_t, u_t)``.
 
 Every plant has a state size ``n``, an input size ``p`` and a time step ``dt`` (s), and
-its equilibrium is the origin (``F(0, 0) = 0``).  The hot path does not call ``step`` in
-a loop: it asks for a :class:`Simulator`, which holds the state of ``b`` systems and
-advances them in place (for MuJoCo, inside ``mujoco.batch.Batch``).
+its equilibrium is the origin (``F(0, 0) = 0``): a plant whose physical equilibrium is
+elsewhere reports the deviation from it (state and input).  ``input_limits``, when not
+``None``, is the box ``(lo: (p,), hi: (p,))`` of inputs the plant applies (a saturating
+actuator); the rollout engine clips ``u`` to it, so that costs count the applied input.
+The hot path does not call ``step`` in a loop: it asks for a :class:`Simulator`, which
+holds the state of ``b`` systems and advances them in place (for MuJoCo, inside
+``mujoco.batch.Batch``).
 """
 
 from __future__ import annotations
@@ -54,6 +58,9 @@ class Plant(abc.ABC):
     n: int
     p: int
     dt: float
+    input_limits: tuple[np.ndarray, np.ndarray] | None = None
+    notices: list[str] = []
+    """One-line notices for the user (e.g. an integrator switched); the CLI prints them."""
 
     @abc.abstractmethod
     def simulator(self, batch: int, threads: int | None = None) -> Simulator:
@@ -73,9 +80,18 @@ class Plant(abc.ABC):
         out[sim.faulted()] = np.nan
         return out
 
+    def state_names(self) -> list[str]:
+        """Labels of the state coordinates (for figures and recordings)."""
+        return [f"x{i}" for i in range(self.n)]
+
+    def input_names(self) -> list[str]:
+        """Labels of the inputs."""
+        return [f"u{i}" for i in range(self.p)]
+
     def describe(self) -> dict:
         """JSON-ready description of the plant (name, sizes, time step)."""
-        return {"name": self.name, "n": self.n, "p": self.p, "dt": self.dt}
+        return {"name": self.name, "n": self.n, "p": self.p, "dt": self.dt,
+                "state": self.state_names(), "input": self.input_names()}
 
 
 class NumpySimulator(Simulator):

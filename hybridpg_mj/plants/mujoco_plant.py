@@ -1,8 +1,31 @@
 """MuJoCo plants: an MJCF model stepped for many systems at once by ``mujoco.batch``.
 
-The state is ``x = [qpos, qvel]`` of the named joints (in the order given), the input
-``u`` is the ``ctrl`` of the named actuators.  Joints and actuators are looked up by name
-once, at construction; nothing here relies on a bare index into ``qpos``.
+(About 400 lines: loading and checking a user MJCF, the equilibrium search and the batched
+simulator belong together.)
+
+The state is the *deviation from the equilibrium*: ``x = [qpos − qpos_eq, qvel]`` of the
+model's hinge and slide joints (all of them, so that the state covers every degree of
+freedom; in the order given, looked up by name), and the input is the deviation
+``u = ctrl − ctrl_eq`` of the named actuators.  So the origin is the equilibrium for the
+rest of the code, wherever the model's equilibrium is.
+
+The equilibrium (:func:`find_equilibrium`): ``qpos`` from the keyframe ``keyframe``
+(default: a keyframe named ``equilibrium`` if the model has one, else ``qpos0``), moved
+by the least change of the joints that makes the unactuated part of the inverse dynamics
+vanish (Gymnasium's pendulum is tilted by 1.67 mrad: its upright is not ``qpos = 0``);
+``ctrl_eq`` from inverse dynamics (``mj_inverse`` with ``qacc = 0``, mapped onto the
+actuators by the pseudo-inverse of the actuator moments, as in MuJoCo's LQR tutorial).
+A point whose residual acceleration under ``ctrl_eq`` is not ~0 is refused.
+
+``mjd_transitionFD`` does not support RK4: a model that uses it is switched to
+``integrator`` (Euler by default) for linearisation *and* simulation, with a notice in
+:attr:`MujocoPlant.notices` (the CLI prints it).  ``frame_skip`` steps of the model make
+one control step (zero-order hold), as Gymnasium's environments do.
+
+Actuator limits: MuJoCo clamps ``ctrl`` to ``ctrlrange`` and a motor's force to
+``forcerange``; :attr:`MujocoPlant.input_limits` is the box of *applied* inputs (in
+deviation coordinates), which the rollout engine clips ``u`` to, so the cost counts the
+input the plant received.  Joint ranges are MuJoCo's own limit constraints.
 """
 
 from __future__ import annotations
@@ -18,6 +41,15 @@ import numpy as np
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.plants.base import Plant, Simulator
 
+INTEGRATORS = ("Euler", "implicit", "implicitfast")
+"""Integrators ``mjd_transitionFD`` supports."""
+EQUILIBRIUM_KEY = "equilibrium"
+"""Name of the keyframe taken as the equilibrium guess when the model has one."""
+MAX_EQUILIBRIUM_SHIFT = 0.1
+"""The equilibrium search moves no joint by more than this (m or rad)."""
+EQUILIBRIUM_TOL = 1e-8
+"""Largest residual acceleration |qacc| (m/s² or rad/s²) accepted at an equilibrium."""
+
 
 def model_path(filename: str) -> Path:
     """Path of an MJCF file shipped in the package (``models/`` in the source tree)."""
@@ -30,10 +62,105 @@ def load_model(path: str | Path) -> mujoco.MjModel:
     if not path.is_file():
         raise InputError(f"MJCF file not found: {path}")
     try:
-        return mujoco.MjModel.from_xml_path(str(path))
+        model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as err:  # MuJoCo's parse and compile errors
         message = " ".join(str(err).split())
         raise InputError(f"MJCF file {path} does not compile: {message}") from None
+    if not model.opt.timestep > 0:
+        raise InputError(f"MJCF file {path}: option timestep must be > 0, got "
+                         f"{model.opt.timestep:g}")
+    return model
+
+
+def _name(m: mujoco.MjModel, kind: str, i: int) -> str:
+    obj = m.joint(i) if kind == "joint" else m.actuator(i)
+    return obj.name or f"{kind}{i}"
+
+
+def _lookup(m: mujoco.MjModel, kind: str, names, where: str) -> list[int]:
+    count = m.njnt if kind == "joint" else m.nu
+    known = {_name(m, kind, i): i for i in range(count)}
+    out = []
+    for name in names:
+        if name not in known:
+            raise InputError(f"{where}: no {kind} named {name!r} (the model's {kind}s: "
+                             f"{', '.join(known) or 'none'})")
+        out.append(known[name])
+    return out
+
+
+def find_equilibrium(m: mujoco.MjModel, qpos_guess: np.ndarray, ctrl_ids: np.ndarray,
+                     where: str = "model") -> tuple[np.ndarray, np.ndarray, float]:
+    """``(qpos_eq, ctrl_eq, shift)``: the equilibrium nearest ``qpos_guess`` at rest.
+
+    At ``qvel = qacc = 0``, ``mj_inverse`` gives the generalised force ``f(q)`` the point
+    needs; the actuators supply ``Mᵀ u`` (``M = actuator_moment``), so ``q`` is an
+    equilibrium iff ``f(q)`` lies in their span.  Gauss–Newton with minimum-norm steps on
+    the part of ``f`` outside the span moves ``q`` as little as needed; then
+    ``u = pinv(Mᵀ) f``.  Raises :class:`InputError` with the residual acceleration if no
+    equilibrium is within :data:`MAX_EQUILIBRIUM_SHIFT` of the guess.
+    """
+    d = mujoco.MjData(m)
+
+    def moment_T() -> np.ndarray:  # (nv, p): generalised force per unit of each ctrl
+        mujoco.mj_forward(m, d)
+        Mt = np.zeros((m.nv, len(ctrl_ids)))
+        for k, a in enumerate(ctrl_ids):
+            d.ctrl[:] = 0
+            d.ctrl[a] = 1.0
+            d.act[:] = 0
+            mujoco.mj_fwdActuation(m, d)
+            Mt[:, k] = d.qfrc_actuator
+        d.ctrl[:] = 0
+        return Mt
+
+    def force(q: np.ndarray) -> np.ndarray:
+        d.qpos[:] = q
+        d.qvel[:] = 0
+        d.qacc[:] = 0
+        d.ctrl[:] = 0
+        mujoco.mj_inverse(m, d)
+        return d.qfrc_inverse.copy()
+
+    def residual(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        f = force(q)
+        d.qpos[:] = q
+        Mt = moment_T()
+        proj = np.eye(m.nv) - Mt @ np.linalg.pinv(Mt) if Mt.size else np.eye(m.nv)
+        return proj @ f, Mt
+
+    q = np.array(qpos_guess, dtype=float)
+    r, Mt = residual(q)
+    for _ in range(30):
+        if np.abs(r).max() <= 1e-12 * max(1.0, np.abs(force(q)).max()):
+            break
+        J = np.zeros((m.nv, m.nq))
+        h = 1e-6
+        for i in range(m.nq):
+            e = np.zeros(m.nq)
+            e[i] = h
+            J[:, i] = (residual(q + e)[0] - residual(q - e)[0]) / (2 * h)
+        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        q = q + step
+        r, Mt = residual(q)
+    shift = float(np.abs(q - qpos_guess).max())
+    f = force(q)
+    u = np.linalg.pinv(Mt) @ f if Mt.size else np.zeros(0)
+    d.qpos[:] = q
+    d.qvel[:] = 0
+    d.ctrl[:] = 0
+    d.ctrl[ctrl_ids] = u
+    mujoco.mj_forward(m, d)
+    acc = float(np.abs(d.qacc).max())
+    if shift > MAX_EQUILIBRIUM_SHIFT or not acc <= EQUILIBRIUM_TOL:
+        d.qpos[:] = qpos_guess
+        d.ctrl[:] = 0
+        mujoco.mj_forward(m, d)
+        raise InputError(
+            f"{where}: not an equilibrium: at rest the residual acceleration is "
+            f"{np.abs(d.qacc).max():.3g} (m/s² or rad/s²) with the best input, and no "
+            f"equilibrium is within {MAX_EQUILIBRIUM_SHIFT} of the keyframe / qpos0")
+    return q, u, shift
 
 
 class MujocoSimulator(Simulator):
@@ -52,6 +179,10 @@ class MujocoSimulator(Simulator):
         qvel_col = (self._qvel.__array_interface__["data"][0] - state_ptr) // 8
         self._cols = np.concatenate([qpos_col + plant.qpos_ids, qvel_col + plant.qvel_ids])
         self._all_ctrl = np.array_equal(plant.ctrl_ids, np.arange(plant.model.nu))
+        self._offset = np.concatenate([plant.qpos_eq[plant.qpos_ids], np.zeros(plant.nq)])
+        self._zero_offset = not self._offset.any()
+        self._ctrl_eq = plant.ctrl_eq
+        self._zero_ctrl = not self._ctrl_eq.any()
         self._warnings0 = np.zeros(batch, dtype=np.int64)
         self._errors = np.zeros(batch, dtype=bool)
 
@@ -62,27 +193,32 @@ class MujocoSimulator(Simulator):
         p = self._plant
         X = np.broadcast_to(X, (self.batch, p.n))
         self._sim.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
-        self._qpos[:, p.qpos_ids] = X[:, : p.nq]
+        self._qpos[:, p.qpos_ids] = X[:, : p.nq] + p.qpos_eq[p.qpos_ids]
         self._qvel[:, p.qvel_ids] = X[:, p.nq :]
         self._warnings0 = self._warning_count().astype(np.int64)
         self._errors[:] = False
 
     def state(self) -> np.ndarray:
-        return np.take(self._sim.state, self._cols, axis=1)
+        x = np.take(self._sim.state, self._cols, axis=1)
+        if not self._zero_offset:
+            x -= self._offset
+        return x
 
     def step(self, U: np.ndarray, rows: np.ndarray | None = None) -> None:
+        if not self._zero_ctrl:
+            U = U + self._ctrl_eq
         if self._all_ctrl:
             self._ctrl[...] = U
         else:
             self._ctrl[:, self._plant.ctrl_ids] = U
         try:
-            self._sim.step(rows)
+            self._sim.step(rows, nstep=self._plant.frame_skip)
         except mujoco.batch.SimulationError as err:  # those simulations kept their state
             self._errors[err.ids] = True
 
     def park(self, rows: np.ndarray) -> None:
         p = self._plant
-        self._qpos[np.ix_(rows, p.qpos_ids)] = 0.0
+        self._qpos[np.ix_(rows, p.qpos_ids)] = p.qpos_eq[p.qpos_ids]
         self._qvel[np.ix_(rows, p.qvel_ids)] = 0.0
 
     def faulted(self) -> np.ndarray:
@@ -90,48 +226,134 @@ class MujocoSimulator(Simulator):
 
 
 class MujocoPlant(Plant):
-    """A MuJoCo model as a plant: state ``[qpos, qvel]`` of ``joints``, input ``actuators``.
+    """A MuJoCo model as a plant: state ``[qpos − qpos_eq, qvel]`` of ``joints``, input
+    ``ctrl − ctrl_eq`` of ``actuators``.
 
     Args:
       path: MJCF file.
-      joints: names of the (hinge or slide) joints that make up the state, in order.
-      actuators: names of the actuators that make up the input, in order.
-      dt: time step (s); ``None`` keeps the model's ``opt.timestep``.
+      joints: names of the hinge or slide joints that make up the state, in order; they
+        must cover every degree of freedom (default: all joints, in model order).
+      actuators: names of the actuators that make up the input (default: all).
+      dt: physics time step (s); ``None`` keeps the model's ``opt.timestep``.
       name: the plant's registry name.
+      keyframe: keyframe whose ``qpos`` is the equilibrium guess (default:
+        :data:`EQUILIBRIUM_KEY` if present, else ``qpos0``).
+      frame_skip: physics steps per control step; the plant's ``dt`` is their total.
+      integrator: used instead of RK4 (one of :data:`INTEGRATORS`); a model that does not
+        use RK4 keeps its own unless this is given.
+      edit: ``edit(model)`` changes the compiled model in place before the equilibrium is
+        computed (the model errors of :mod:`hybridpg_mj.plants.model_error`).
     """
 
     def __init__(
         self,
         path: str | Path,
-        joints: tuple[str, ...],
-        actuators: tuple[str, ...],
+        joints: tuple[str, ...] | None = None,
+        actuators: tuple[str, ...] | None = None,
         dt: float | None = None,
         name: str = "mujoco",
+        *,
+        keyframe: str | None = None,
+        frame_skip: int = 1,
+        integrator: str | None = None,
+        edit=None,
     ):
         self.name = name
         self.path = Path(path)
-        self.model = load_model(path)
+        self.model = m = load_model(path)
+        where = str(self.path.name)
+        self.notices: list[str] = []
         if dt is not None:
-            self.model.opt.timestep = dt
-        if int(self.model.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_RK4):
-            raise InputError(f"{path}: RK4 is not supported by mjd_transitionFD; use Euler")
-        self.joints, self.actuators = tuple(joints), tuple(actuators)
-        try:
-            jnts = [self.model.joint(j) for j in self.joints]
-            self.ctrl_ids = np.array([self.model.actuator(a).id for a in self.actuators])
-        except KeyError as err:
-            raise InputError(f"{path}: no joint or actuator named {err}") from None
+            m.opt.timestep = dt
+        if integrator is not None and integrator not in INTEGRATORS:
+            raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got "
+                             f"{integrator!r}")
+        if int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_RK4):
+            chosen = integrator or "Euler"
+            self.notices.append(f"{where} uses RK4, which mjd_transitionFD does not support: "
+                                f"linearising and simulating with {chosen} instead (--integrator "
+                                f"to choose)")
+            m.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{chosen.upper()}")
+        elif integrator is not None:
+            m.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
+        if edit is not None:
+            edit(m)
+        if m.nu == 0:
+            raise InputError(f"{where}: the model has no actuator: nothing can control it")
+        if m.na:
+            raise InputError(f"{where}: actuators with activation states (na = {m.na}) are "
+                             f"not supported: the state would not be [qpos, qvel]")
+        if not 1 <= int(frame_skip) <= 1000:
+            raise InputError(f"frame_skip must be in [1, 1000], got {frame_skip}")
+        self.frame_skip = int(frame_skip)
         one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
-        for j in jnts:
-            if int(j.type[0]) not in one_dof:
-                raise InputError(f"{path}: joint {j.name!r} is not a hinge or slide joint")
-        self.qpos_ids = np.array([j.qposadr[0] for j in jnts])
-        self.qvel_ids = np.array([j.dofadr[0] for j in jnts])
-        self.nq = len(jnts)
+        for i in range(m.njnt):
+            if int(m.jnt_type[i]) not in one_dof:
+                kind = mujoco.mjtJoint(m.jnt_type[i]).name[6:].lower()
+                raise InputError(f"{where}: joint {_name(m, 'joint', i)!r} is a {kind} joint; "
+                                 f"only hinge and slide joints can be state coordinates")
+        jids = (list(range(m.njnt)) if joints is None
+                else _lookup(m, "joint", joints, where))
+        self.joints = tuple(_name(m, "joint", j) for j in jids)
+        covered = {int(m.jnt_dofadr[j]) for j in jids}
+        if len(covered) != m.nv:
+            missing = [_name(m, "joint", j) for j in range(m.njnt) if j not in jids]
+            raise InputError(f"{where}: the joints {list(self.joints)} give {2 * len(covered)} "
+                             f"of the model's {2 * m.nv} states; missing: {missing} (the state "
+                             f"must cover every degree of freedom)")
+        aids = (list(range(m.nu)) if actuators is None
+                else _lookup(m, "actuator", actuators, where))
+        self.actuators = tuple(_name(m, "actuator", a) for a in aids)
+        self.ctrl_ids = np.array(aids, dtype=int)
+        self.qpos_ids = np.array([m.jnt_qposadr[j] for j in jids], dtype=int)
+        self.qvel_ids = np.array([m.jnt_dofadr[j] for j in jids], dtype=int)
+        self.joint_types = tuple("hinge" if int(m.jnt_type[j]) == one_dof[0] else "slide"
+                                 for j in jids)
+        self.nq = len(jids)
         self.n = 2 * self.nq
-        self.p = len(self.actuators)
-        self.dt = float(self.model.opt.timestep)
+        self.p = len(aids)
+        self.dt = float(m.opt.timestep) * self.frame_skip
+        # the equilibrium
+        guess = m.qpos0.copy()
+        if keyframe is not None or any(m.key(k).name == EQUILIBRIUM_KEY for k in range(m.nkey)):
+            key = keyframe or EQUILIBRIUM_KEY
+            names = [m.key(k).name for k in range(m.nkey)]
+            if key not in names:
+                raise InputError(f"{where}: no keyframe named {key!r} (keyframes: "
+                                 f"{', '.join(names) or 'none'})")
+            guess = m.key(key).qpos.copy()
+        self.keyframe = keyframe
+        qpos_eq, ctrl_eq, shift = find_equilibrium(m, guess, self.ctrl_ids, where)
+        self.qpos_eq = qpos_eq
+        self.ctrl_eq = np.zeros(m.nu)
+        self.ctrl_eq[self.ctrl_ids] = ctrl_eq
+        self.u_eq = ctrl_eq
+        self.equilibrium_shift = shift
+        # the box of applied inputs, in deviation coordinates
+        lo, hi = np.full(self.p, -np.inf), np.full(self.p, np.inf)
+        for k, a in enumerate(aids):
+            if m.actuator_ctrllimited[a]:
+                lo[k], hi[k] = m.actuator_ctrlrange[a]
+            gain, bias = m.actuator_gainprm[a, 0], m.actuator_biasprm[a, :3]
+            gear = m.actuator_gear[a, 0]
+            simple = (int(m.actuator_gaintype[a]) == 0 and int(m.actuator_biastype[a]) == 0
+                      and not bias.any() and gain * gear != 0)
+            if m.actuator_forcelimited[a] and simple:  # force = gain * ctrl (a motor)
+                f_lo, f_hi = np.sort(np.array(m.actuator_forcerange[a]) / gain)
+                lo[k], hi[k] = max(lo[k], f_lo), min(hi[k], f_hi)
+        lo, hi = lo - ctrl_eq, hi - ctrl_eq
+        if np.isfinite(lo).any() or np.isfinite(hi).any():
+            self.input_limits = (lo, hi)
         self._cache: dict[tuple[int, int], MujocoSimulator] = {}
+
+    def state_names(self) -> list[str]:
+        units = {"hinge": ("rad", "rad/s"), "slide": ("m", "m/s")}
+        pairs = list(zip(self.joints, self.joint_types, strict=True))
+        return ([f"{j} [{units[t][0]}]" for j, t in pairs]
+                + [f"{j}_dot [{units[t][1]}]" for j, t in pairs])
+
+    def input_names(self) -> list[str]:
+        return list(self.actuators)
 
     def simulator(self, batch: int, threads: int | None = None) -> MujocoSimulator:
         """A cached ``mujoco.batch.Batch`` of ``batch`` simulations on ``threads`` threads."""
@@ -143,27 +365,49 @@ class MujocoPlant(Plant):
         return self._cache[key]
 
     def transition_matrices(self, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-        """Discrete ``(A: (n, n), B: (n, p))`` at the origin by ``mjd_transitionFD``.
+        """Discrete ``(A: (n, n), B: (n, p))`` at the equilibrium by ``mjd_transitionFD``.
 
         MuJoCo's tangent state is ``[dqpos, dqvel]`` of all dofs; the rows and columns of
-        our joints are picked out by name.  Centred differences, step ``eps``.
+        our joints are picked out by name.  Centred differences, step ``eps``.  With
+        ``frame_skip = k`` (input held): ``A_k = A^k``, ``B_k = Σ_{i<k} A^i B`` (exact for
+        the Jacobian of k steps at a fixed point).
         """
         m = self.model
         data = mujoco.MjData(m)
+        data.qpos[:] = self.qpos_eq
+        data.ctrl[:] = self.ctrl_eq
         mujoco.mj_forward(m, data)
         nx = 2 * m.nv + m.na
         A = np.zeros((nx, nx))
         B = np.zeros((nx, m.nu))
         mujoco.mjd_transitionFD(m, data, eps, True, A, B, None, None)
         rows = np.concatenate([self.qvel_ids, m.nv + self.qvel_ids])  # hinge/slide: dq = dqpos
-        return A[np.ix_(rows, rows)], B[np.ix_(rows, self.ctrl_ids)]
+        A, B = A[np.ix_(rows, rows)], B[np.ix_(rows, self.ctrl_ids)]
+        if self.frame_skip > 1:
+            Ak, Bk = np.eye(self.n), np.zeros_like(B)
+            for _ in range(self.frame_skip):
+                Bk = A @ Bk + B
+                Ak = A @ Ak
+            A, B = Ak, Bk
+        return A, B
 
     def describe(self) -> dict:
-        return {
+        out = {
             **super().describe(),
             "mjcf": self.path.name,
+            "mjcf_path": str(self.path),
             "integrator": mujoco.mjtIntegrator(self.model.opt.integrator).name,
+            "physics_dt": float(self.model.opt.timestep),
+            "frame_skip": self.frame_skip,
             "joints": list(self.joints),
             "actuators": list(self.actuators),
+            "qpos_eq": self.qpos_eq[self.qpos_ids],
+            "ctrl_eq": self.u_eq,
+            "equilibrium_shift": self.equilibrium_shift,
             "mujoco": mujoco.__version__,
         }
+        if self.input_limits is not None:
+            out["input_limits"] = [list(self.input_limits[0]), list(self.input_limits[1])]
+        if self.notices:
+            out["notices"] = list(self.notices)
+        return out

@@ -8,10 +8,12 @@ Live (:class:`PendulumRecorder` as the search callback) or after the fact
   ``samples`` timelines, logged as the search goes (see :mod:`hybridpg_mj.record.live`);
   ``runs/{method}/outcome``: a table of each run's outcome class and failure;
 * at the end: ``summary/{method}/{median,p10,p90}``: C(K_m)/C(K_lin) across runs, and
-  ``summary/k_star``; ``cartpole/{lqr,hybrid,model_free}``: a 3-D cart-pole (track, cart,
-  pole) of the closed loop from x0 under K_lin and the median final gains on ``sim_time``
-  at the plant's step, with the pole tip's whole path drawn static (``.../tip_path``, so
-  the 3-D view shows something on any timeline); ``.../x`` and ``.../u``: state and input.
+  ``summary/k_star``; ``cartpole/{lqr,hybrid,model_free}``: the plant in 3-D, drawn from
+  its MJCF's own geoms (``.../geoms/{name}``, posed by ``mj_kinematics``; the analytic
+  cart-pole is drawn with ``models/cartpole.xml``), of the closed loop from x0 under K_lin
+  and the median final gains on ``sim_time`` at the plant's step, with the top pole tip's
+  whole path drawn static (``.../tip_path``, so the 3-D view shows something on any
+  timeline); ``.../x`` and ``.../u``: state (named from the model's joints) and input.
 
 The blueprint opens on the ``iteration`` timeline, on a tab with the learning curves and
 the K iterates; the 3-D animation is on a second tab (switch the timeline to ``sim_time``
@@ -36,8 +38,6 @@ from hybridpg_mj.rollout import evaluate
 
 METHODS = ("hybrid", "model_free")
 METHOD_COLOURS = {"hybrid": [0, 114, 178], "model_free": [240, 228, 66]}  # blue, yellow
-STATE_NAMES = ["y [m]", "phi [rad]", "y_dot [m/s]", "phi_dot [rad/s]"]
-POLE_LENGTH = 0.6  # drawn pole: pivot to tip, m (centre of mass at l = 0.3 m)
 ANIMATION_STEPS = 400  # 20 s at tau = 0.05 s
 
 
@@ -179,50 +179,124 @@ def _log_summary(rec: TeeStream, res) -> None:
 
 
 def _log_animation(rec: TeeStream, res) -> None:
+    from hybridpg_mj.experiments.pendulum import build_plant
+
     cfg = res.config
     sr = res.search
     labels = np.array(res.methods)
     gains = {"lqr": res.k_lin}
     for method in dict.fromkeys(res.methods):
         gains[method] = sr.K[median_run(sr.cost[:, -1], labels == method), -1]
-    plant = make_plant(cfg.plant)
+    plant = build_plant(cfg)
     K = np.stack(list(gains.values()))
-    roll = evaluate(plant, K, np.array(cfg.x0), ANIMATION_STEPS, np.diag(cfg.q),
-                    np.diag(cfg.r), trajectories=True)
+    roll = evaluate(plant, K, res.task.x0, ANIMATION_STEPS, res.task.Q, res.task.R,
+                    trajectories=True)
+    view = view_model(plant)
+    spacing = 1.5 * view.extent
     for k, label in enumerate(gains):
-        _log_cartpole(rec, label, roll.X[k], roll.U[k], plant.dt, offset=0.5 * k)
+        _log_bodies(rec, label, view, roll.X[k], roll.U[k], plant, offset=spacing * k)
 
 
-def _log_cartpole(rec: TeeStream, label: str, X: np.ndarray, U: np.ndarray,
-                  dt: float, offset: float) -> None:
+class ViewModel:
+    """The MJCF a plant is drawn from: its geoms posed by ``mj_kinematics`` at each state.
+
+    ``plant`` is a :class:`~hybridpg_mj.plants.MujocoPlant`, or any plant whose state is
+    laid out as ``models/cartpole.xml``'s (the analytic cart-pole)."""
+
+    def __init__(self, mj_plant):
+        import mujoco
+
+        self.plant = mj_plant
+        self.model = mj_plant.model
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.geoms = [g for g in range(m.ngeom)
+                      if int(m.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_PLANE)]
+        mujoco.mj_kinematics(m, self.data)
+        pos = self.data.geom_xpos[self.geoms]
+        size = m.geom_rbound[self.geoms]
+        moving = [g for g in self.geoms if m.geom_bodyid[g] != 0] or self.geoms
+        self.extent = float(max(0.3, 2 * m.geom_rbound[moving].max(),
+                                np.ptp(self.data.geom_xpos[moving][:, 1]) + 0.2))
+        self.world_extent = float(np.abs(pos).max() + size.max())
+
+    def poses(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(T, g, 3)`` positions and ``(T, g, 3, 3)`` rotations of the drawn geoms."""
+        import mujoco
+
+        p, m, d = self.plant, self.model, self.data
+        pos = np.zeros((len(X), len(self.geoms), 3))
+        mat = np.zeros((len(X), len(self.geoms), 3, 3))
+        for t, x in enumerate(X):
+            d.qpos[:] = p.qpos_eq
+            d.qpos[p.qpos_ids] += x[: p.nq]
+            mujoco.mj_kinematics(m, d)
+            pos[t] = d.geom_xpos[self.geoms]
+            mat[t] = d.geom_xmat[self.geoms].reshape(-1, 3, 3)
+        return pos, mat
+
+
+def view_model(plant) -> ViewModel:
+    """The drawing of ``plant``: its own MJCF, or ``models/cartpole.xml`` for the analytic
+    cart-pole (same state layout)."""
+    from hybridpg_mj.plants import MujocoPlant
+
+    return ViewModel(plant if isinstance(plant, MujocoPlant) else make_plant("cartpole"))
+
+
+def _geom_shape(m, g: int, colour: list[int]):
+    import mujoco
+
+    kind, size = int(m.geom_type[g]), m.geom_size[g]
+    T = mujoco.mjtGeom
+    if kind == int(T.mjGEOM_BOX):
+        return rr.Boxes3D(half_sizes=[size], colors=[colour], fill_mode="solid")
+    if kind == int(T.mjGEOM_CAPSULE):
+        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]],
+                             translations=[[0, 0, -size[1]]], colors=[colour])
+    if kind == int(T.mjGEOM_CYLINDER):
+        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=[colour],
+                              fill_mode="solid")
+    if kind == int(T.mjGEOM_SPHERE):
+        return rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=[colour], fill_mode="solid")
+    if kind == int(T.mjGEOM_ELLIPSOID):
+        return rr.Ellipsoids3D(half_sizes=[size], colors=[colour], fill_mode="solid")
+    r = float(m.geom_rbound[g])  # mesh, hfield, ...: its bounding sphere
+    return rr.Ellipsoids3D(half_sizes=[[r, r, r]], colors=[colour], fill_mode="wireframe")
+
+
+def _log_bodies(rec: TeeStream, label: str, view: ViewModel, X: np.ndarray, U: np.ndarray,
+                plant, offset: float) -> None:
+    """The closed loop ``X`` drawn from the MJCF's own geoms, one entity per geom."""
     base = f"cartpole/{label}"
     X = np.where(np.isfinite(X), X, 0.0)
-    t = dt * np.arange(len(X))
+    t = plant.dt * np.arange(len(X))
+    m = view.model
     rec.log(base, rr.Transform3D(translation=[0.0, offset, 0.0]), static=True)
-    rec.log(f"{base}/track", rr.LineStrips3D([[[-3.0, 0.0, 0.0], [3.0, 0.0, 0.0]]],
-                                             colors=[[128, 128, 128]]), static=True)
-    # the hinge axis is -y: the tip of a pole at angle phi is (y - L sin phi, 0, L cos phi)
-    tip = np.stack([X[:, 0] - POLE_LENGTH * np.sin(X[:, 1]), np.zeros(len(X)),
-                    POLE_LENGTH * np.cos(X[:, 1])], 1)
-    rec.log(f"{base}/tip_path", rr.LineStrips3D([tip], colors=[[230, 130, 30, 110]],
-                                                radii=0.004), static=True)
-    rec.log(f"{base}/cart/body", rr.Boxes3D(half_sizes=[[0.1, 0.05, 0.04]],
-                                            colors=[[50, 100, 200]]), static=True)
-    rec.log(f"{base}/cart/pole/rod", rr.LineStrips3D([[[0, 0, 0], [0, 0, POLE_LENGTH]]],
-                                                     colors=[[230, 130, 30]], radii=0.015),
-            static=True)
+    pos, mat = view.poses(X)
     time = [rr.TimeColumn("sim_time", duration=t)]
-    trans = np.zeros((len(X), 3))
-    trans[:, 0] = X[:, 0]
-    rec.send_columns(f"{base}/cart", indexes=time,
-                     columns=rr.Transform3D.columns(translation=trans))
-    # a rotation by phi about -y is the quaternion (0, -sin, 0, cos) of phi / 2
-    half = X[:, 1] / 2
-    quat = np.stack([np.zeros_like(half), -np.sin(half), np.zeros_like(half), np.cos(half)], 1)
-    rec.send_columns(f"{base}/cart/pole", indexes=time,
-                     columns=rr.Transform3D.columns(quaternion=quat))
-    send_series(rec, f"{base}/x", "sim_time", t, X, STATE_NAMES, duration=True)
-    send_series(rec, f"{base}/u", "sim_time", t, U, ["F [N]"], duration=True)
+    for k, g in enumerate(view.geoms):
+        name = m.geom(g).name or f"geom{g}"
+        colour = [int(255 * c) for c in m.geom_rgba[g]]
+        path = f"{base}/geoms/{name}"
+        rec.log(path, _geom_shape(m, g, colour), static=True)
+        if m.geom_bodyid[g] == 0:  # the world's geoms do not move
+            rec.log(path, rr.Transform3D(translation=pos[0, k], mat3x3=mat[0, k]), static=True)
+            continue
+        rec.send_columns(path, indexes=time,
+                         columns=rr.Transform3D.columns(translation=pos[:, k],
+                                                        mat3x3=mat[:, k]))
+    # the path of the last moving geom's far end (the tip of the top pole), drawn static
+    moving = [k for k, g in enumerate(view.geoms) if m.geom_bodyid[g] != 0]
+    if moving:
+        k = moving[-1]
+        g = view.geoms[k]
+        half = m.geom_size[g][1] if int(m.geom_type[g]) in (3, 5) else 0.0
+        tip = pos[:, k] + mat[:, k][:, :, 2] * half
+        rec.log(f"{base}/tip_path", rr.LineStrips3D([tip], colors=[[230, 130, 30, 110]],
+                                                    radii=0.004), static=True)
+    send_series(rec, f"{base}/x", "sim_time", t, X, plant.state_names(), duration=True)
+    send_series(rec, f"{base}/u", "sim_time", t, U, plant.input_names(), duration=True)
 
 
 def pendulum_recording(res, records: list[dict], path: Path, config: dict | None = None) -> None:

@@ -1,0 +1,354 @@
+"""Warm starts from wrong or identified models (``hybridpg mismatch``).
+
+The paper's premise is a linear model that is *wrong*.  This experiment sweeps how wrong:
+for each point of the sweep the hybrid's ``K_lin`` is the LQR gain of
+
+* a *nominal* model whose parameters are off by a factor (``pole_mass``,
+  ``pole_length``, ``friction``, ... of :mod:`hybridpg_mj.plants.model_error`), or
+* a least-squares fit to ``N`` noisy one-step transitions near the equilibrium (the
+  ``N`` samples are counted in each of those hybrid runs),
+
+and ``runs`` hybrid runs start from it on the *true* plant.  One set of ``runs``
+model-free runs (the same box gains and generators as ``hybridpg pendulum``) is the
+baseline.  Run ``j`` of every point draws from the pendulum experiment's hybrid generator
+``j``, so the point "factor 1" *is* the ``fd`` warm start, run for run.
+
+Reported per point: whether ``K_lin`` stabilises (the verdict from x0), the stabilised
+rate, the median gap to ``K*`` ``(C(K_M) − C*) / C*`` and the median total samples; and,
+from a fine scan of the factor (the verdict on ``K_lin`` only), the errors at which
+``K_lin`` stops stabilising.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hybridpg_mj.config import to_dict
+from hybridpg_mj.control import identify_least_squares, linearize, lqr
+from hybridpg_mj.control.lqr import LQRError
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.common import check_memory, timing_record, versions
+from hybridpg_mj.experiments.pendulum import (
+    PRESETS,
+    SysIdConfig,
+    TaskConfig,
+    build_plant,
+    default_search,
+    remainder_generator,
+    resolve_task,
+    run_generator,
+    sample_box_gains,
+)
+from hybridpg_mj.experiments.results import check_run_settings, quantile
+from hybridpg_mj.plants import ModelError
+from hybridpg_mj.plants.model_error import FACTORS
+from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
+from hybridpg_mj.search.reference import Optimum, reference_optimum
+from hybridpg_mj.verdict import LocalModel, VerdictConfig, plant_local_model
+
+
+@dataclass(frozen=True)
+class MismatchConfig:
+    """Every setting of one mismatch sweep (saved whole in ``config.json``)."""
+
+    plant: str = "cartpole"
+    """Registered plant (``hybridpg plants``); ignored when ``model`` is set."""
+    model: str | None = None
+    """A user MJCF file."""
+    integrator: str | None = None
+    """Integrator used instead of RK4."""
+    preset: str = "default"
+    """Name of the search preset the settings came from."""
+    search: SearchConfig = field(default_factory=default_search)
+    """Search hyperparameters (the same for every point and the model-free runs)."""
+    runs: int = 10
+    """Hybrid runs per point, and model-free runs."""
+    seed: int = 0
+    """Root of every generator."""
+    task: TaskConfig = TaskConfig()
+    """x0, Q, R and the model-free box (null fields: the plant's task card)."""
+    parameters: tuple[str, ...] = ("pole_mass", "pole_length", "friction")
+    """Model parameters swept (fields of ``model_error``)."""
+    factors: tuple[float, ...] = (0.5, 0.8, 1.25, 2.0)
+    """Factors of each parameter run with the search (1.0 is always run, once)."""
+    sysid_samples: tuple[int, ...] = (10, 30, 100, 1000)
+    """Identification sample counts run with the search (``lstsq`` points)."""
+    sysid: SysIdConfig = SysIdConfig(noise=1e-5)
+    """Excitation and measurement noise of the ``lstsq`` points (``samples`` unused)."""
+    scan: tuple[float, ...] = tuple(float(f) for f in np.round(np.geomspace(0.05, 20, 49), 4))
+    """Factors at which only the verdict on ``K_lin`` is taken (the stabilisation limits)."""
+    init_batch: int = 4096
+    """Candidate model-free gains drawn per batch."""
+    max_init_draws: int = 4_000_000
+    """Give up when this many candidates gave too few stabilising gains."""
+    threads: int | None = None
+    """Rollout threads (None: all cores)."""
+    verdict: VerdictConfig = VerdictConfig()
+    """How a gain is judged."""
+
+    def validate(self) -> None:
+        from hybridpg_mj.experiments.pendulum import PendulumConfig
+
+        check_run_settings(self.runs, self.seed, self.search)
+        PendulumConfig(plant=self.plant, model=self.model, integrator=self.integrator,
+                       task=self.task, verdict=self.verdict, threads=self.threads,
+                       runs=self.runs, search=self.search).validate()
+        for name in self.parameters:
+            if name not in FACTORS:
+                raise InputError(f"parameters: {name!r} is not one of {', '.join(FACTORS)}")
+        for f in (*self.factors, *self.scan):
+            if not (np.isfinite(f) and f > 0):
+                raise InputError(f"factors and scan must be finite and > 0, got {f}")
+        for k in self.sysid_samples:
+            if not 1 <= k <= 10_000_000:
+                raise InputError(f"sysid_samples must be in [1, 1e7], got {k}")
+        if not 1 <= self.init_batch <= 1_000_000:
+            raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
+        self.sysid.validate()
+        points = 1 + len(self.parameters) * len(self.factors) + len(self.sysid_samples) + 1
+        check_memory("mismatch", points * self.runs, self.search.M, 6)
+
+
+def preset_config(name: str) -> MismatchConfig:
+    return MismatchConfig(preset=name, search=PRESETS[name]())
+
+
+CONFIG_PRESETS: dict[str, Callable[[], MismatchConfig]] = {
+    name: functools.partial(preset_config, name) for name in PRESETS}
+
+
+def iterations(config: MismatchConfig) -> int:
+    return config.search.M
+
+
+@dataclass(frozen=True)
+class Point:
+    """One linear model of the sweep."""
+
+    kind: str
+    """"nominal" (a factor on ``parameter``) or "lstsq" (``samples`` transitions)."""
+    parameter: str | None
+    value: float
+    """The factor, or the number of identification samples."""
+    k_lin: np.ndarray | None
+    """``None``: the model is not stabilisable (no LQR gain)."""
+    c_lin: float
+    """``C(K_lin)`` on the true plant (``inf``: it does not stabilise)."""
+    outcome: str
+    id_samples: int = 0
+
+
+@dataclass(frozen=True)
+class MismatchResult:
+    config: MismatchConfig
+    plant: dict
+    k_fd: np.ndarray
+    c_fd: float
+    optimum: Optimum
+    points: list[Point]
+    scan: dict
+    """parameter -> (factors, outcomes of K_lin)."""
+    run_point: np.ndarray
+    """``(runs searched,)`` the point index of each run; -1 for the model-free runs."""
+    search: SearchResult
+    init_draws: int
+    wall_time: dict
+
+
+def _gain(A, B, Q, R) -> np.ndarray | None:
+    try:
+        return lqr(A, B, Q, R).K
+    except LQRError:
+        return None
+
+
+def run_mismatch(config: MismatchConfig,
+                 progress: Callable[[Iteration], None] | None = None) -> MismatchResult:
+    """The sweep (pure: progress through the callback)."""
+    config.validate()
+    t0 = time.perf_counter()
+    plant = build_plant(config)
+    A_true, B_true = linearize(plant)
+    tk, k_fd = resolve_task(config, plant, A_true, B_true)
+    Q, R = tk.Q, tk.R
+    model = plant_local_model(plant, A_true, B_true, remainder_generator(config.seed),
+                              safety=config.verdict.safety)
+    judge_problem = Problem.shared(plant, Q, R, tk.x0, 1, model, threads=config.threads,
+                                   verdict=config.verdict)
+
+    def verdict(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        j = judge_problem.judge(np.zeros(len(K), dtype=int), K)
+        return j.cost, j.outcome
+
+    c_fd = float(verdict(k_fd[None])[0][0])
+    if not np.isfinite(c_fd):
+        raise InputError(f"K_lin does not stabilise the plant from x0 = {list(tk.x0)}")
+    optimum = reference_optimum(lambda K: verdict(K)[0], k_fd)
+
+    def nominal_gain(parameter: str, factor: float) -> np.ndarray | None:
+        err = ModelError(**{parameter: factor})
+        return _gain(*linearize(build_plant(config, err)), Q, R)
+
+    # the linear models of the sweep
+    specs: list[tuple[str, str | None, float, np.ndarray | None, int]] = [
+        ("nominal", None, 1.0, k_fd, 0)]
+    for parameter in config.parameters:
+        for f in config.factors:
+            if f != 1.0:
+                specs.append(("nominal", parameter, f, nominal_gain(parameter, f), 0))
+    for i, k in enumerate(config.sysid_samples):
+        rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2, i)))
+        A, B = identify_least_squares(plant, rng, samples=k, scale=config.sysid.scale,
+                                      noise=config.sysid.noise)
+        specs.append(("lstsq", None, float(k), _gain(A, B, Q, R), k))
+    gains = [s[3] for s in specs]
+    ok = [g is not None for g in gains]
+    costs = np.full(len(specs), np.inf)
+    outcomes = np.array(["unstabilisable"] * len(specs), dtype=object)
+    if any(ok):
+        c, o = verdict(np.stack([g for g in gains if g is not None]))
+        costs[ok], outcomes[ok] = c, o
+    points = [Point(kind, par, val, g, float(c), str(o), ids)
+              for (kind, par, val, g, ids), c, o in zip(specs, costs, outcomes, strict=True)]
+    # the scan: the verdict on K_lin only
+    scan = {}
+    for parameter in config.parameters:
+        ks = [nominal_gain(parameter, f) for f in config.scan]
+        out = np.array(["unstabilisable"] * len(ks), dtype=object)
+        good = [k is not None for k in ks]
+        if any(good):
+            out[good] = verdict(np.stack([k for k in ks if k is not None]))[1]
+        scan[parameter] = (np.array(config.scan), out.astype(str))
+    t_ref = time.perf_counter()
+    # model-free baseline: the pendulum experiment's box gains and generators
+    searched = [i for i, pt in enumerate(points) if np.isfinite(pt.c_lin)]
+    runs = config.runs
+    S = len(searched) + 1
+    init_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(0,)))
+    K_mf, draws, _ = sample_box_gains(judge_problem, tk.box, runs, init_rng, config.init_batch,
+                                      config.max_init_draws)
+    K0 = np.concatenate([np.repeat(points[i].k_lin[None], runs, axis=0) for i in searched]
+                        + [K_mf])
+    run_point = np.concatenate([np.repeat(searched, runs), np.full(runs, -1)]).astype(int)
+    systems = np.repeat(np.arange(S), runs)
+    lin_A, lin_B = [], []
+    for i in searched:  # the model each hybrid point's K_lin came from (model_cv uses it)
+        pt = points[i]
+        if pt.kind == "nominal" and pt.parameter is not None:
+            A, B = linearize(build_plant(config, ModelError(**{pt.parameter: pt.value})))
+        else:
+            A, B = A_true, B_true
+        lin_A.append(A)
+        lin_B.append(B)
+    lin_A.append(A_true)
+    lin_B.append(B_true)
+    shared = LocalModel(A=np.repeat(model.A, S, axis=0), B=np.repeat(model.B, S, axis=0),
+                        radii=model.radii, gamma=np.repeat(model.gamma, S, axis=0))
+    problem = Problem(lambda ids: plant, Q, R, np.repeat(tk.x0[None, None], S, axis=0),
+                      systems, shared, threads=config.threads, verdict=config.verdict,
+                      linear_model=(np.stack(lin_A), np.stack(lin_B)))
+    rngs = [run_generator(config.seed, "hybrid", j) for _ in searched for j in range(runs)]
+    rngs += [run_generator(config.seed, "model_free", j) for j in range(runs)]
+    result = policy_search(problem, K0, config.search, rngs, progress)
+    offset = np.array([points[p].id_samples if p >= 0 else 0 for p in run_point])
+    if offset.any():
+        result = dataclasses.replace(result, samples=result.samples + offset[:, None])
+    t_end = time.perf_counter()
+    return MismatchResult(config=config, plant=plant.describe(), k_fd=k_fd, c_fd=c_fd,
+                          optimum=optimum, points=points, scan=scan, run_point=run_point,
+                          search=result, init_draws=draws,
+                          wall_time={"reference_s": t_ref - t0, "search_s": t_end - t_ref,
+                                     "total_s": t_end - t0})
+
+
+def _stats(res: MismatchResult, sel: np.ndarray) -> dict:
+    sr, c_star = res.search, res.optimum.cost
+    gap = (sr.cost[sel, -1] - c_star) / c_star
+    gap = np.where(sr.stabilised[sel], gap, np.inf)
+    return {"runs": int(sel.sum()), "stabilised_rate": float(sr.stabilised[sel].mean()),
+            "gap_to_k_star_median": quantile(gap, 0.5),
+            "samples_median": quantile(sr.samples[sel, -1].astype(float), 0.5)}
+
+
+def limits(factors: np.ndarray, outcomes: np.ndarray) -> dict:
+    """The factors nearest 1 on either side at which ``K_lin`` stops stabilising
+    (``None``: it stabilises over the whole scanned side)."""
+    bad = ~np.isin(outcomes, ["converged", "slow"])
+    below = factors[(factors < 1) & bad]
+    above = factors[(factors > 1) & bad]
+    return {"below": float(below.max()) if below.size else None,
+            "above": float(above.min()) if above.size else None}
+
+
+def summary(res: MismatchResult) -> dict:
+    """The ``summary.json`` object."""
+    cfg = res.config
+    points = []
+    for i, pt in enumerate(res.points):
+        entry = {"kind": pt.kind, "parameter": pt.parameter, "value": pt.value,
+                 "k_lin": pt.k_lin, "c_lin": pt.c_lin, "k_lin_outcome": pt.outcome,
+                 "identification_samples": pt.id_samples}
+        sel = res.run_point == i
+        entry["hybrid"] = _stats(res, sel) if sel.any() else {
+            "runs": 0, "stabilised_rate": 0.0, "gap_to_k_star_median": None,
+            "samples_median": None}
+        points.append(entry)
+    return {
+        "experiment": "mismatch", "plant": cfg.model or cfg.plant, "preset": cfg.preset,
+        "runs": cfg.runs, "seed": cfg.seed, "c_lin_fd": res.c_fd, "c_star": res.optimum.cost,
+        "k_fd": res.k_fd, "k_star": res.optimum.K, "points": points,
+        "model_free": _stats(res, res.run_point == -1),
+        "model_free_init_draws": res.init_draws,
+        "k_lin_limits": {p: {**limits(*res.scan[p]), "scan": res.scan[p][0],
+                             "outcomes": list(res.scan[p][1])} for p in res.scan},
+    }
+
+
+def config_record(res: MismatchResult) -> dict:
+    return {"experiment": "mismatch", **to_dict(res.config)}
+
+
+def report(res: MismatchResult, d) -> dict:
+    """Write ``config.json``, ``summary.json``, ``provenance.json``, ``timing.json``."""
+    s = summary(res)
+    d.json("config.json", config_record(res))
+    d.json("summary.json", s)
+    d.json("provenance.json", {"experiment": "mismatch", "plant_description": res.plant,
+                               "versions": versions()})
+    d.json("timing.json", timing_record(res.wall_time, res.search.samples[:, -1],
+                                        res.search.eval_samples))
+    return s
+
+
+def _fmt(v, pct: bool = False) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "—"
+    return f"{100 * v:.2f} %" if pct else f"{v:,.0f}"
+
+
+def table(s: dict, out) -> str:
+    """The printed table."""
+    lines = [f"mismatch on {s['plant']}: C(K_lin fd) = {s['c_lin_fd']:.3f}, "
+             f"C(K*) = {s['c_star']:.3f}",
+             "| linear model | K_lin | stabilised | gap to K* (median) | samples (median) |",
+             "|---|---|---|---|---|"]
+    for p in s["points"]:
+        name = (f"lstsq, {int(p['value'])} samples" if p["kind"] == "lstsq" else
+                "fd (exact)" if p["parameter"] is None else f"{p['parameter']} x {p['value']:g}")
+        h = p["hybrid"]
+        lines.append(f"| {name} | {p['k_lin_outcome']} | {100 * h['stabilised_rate']:.0f} % | "
+                     f"{_fmt(h['gap_to_k_star_median'], True)} | {_fmt(h['samples_median'])} |")
+    mf = s["model_free"]
+    lines.append(f"| model-free (box) | — | {100 * mf['stabilised_rate']:.0f} % | "
+                 f"{_fmt(mf['gap_to_k_star_median'], True)} | {_fmt(mf['samples_median'])} |")
+    for par, lim in s["k_lin_limits"].items():
+        lines.append(f"K_lin stops stabilising at {par} x {lim['below']} (below) and x "
+                     f"{lim['above']} (above)")
+    lines.append(f"results: {out}/")
+    return "\n".join(lines)

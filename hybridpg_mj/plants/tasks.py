@@ -1,0 +1,203 @@
+"""Task cards: each built-in plant with its control task (``hybridpg plants`` lists them).
+
+A card names the model's source, the initial state ``x0`` (a Dirac distribution), the
+weights ``Q = diag(q)``, ``R = diag(r)``, the model-free initial-gain box (explicit, or
+the *sign rule*: gain ``k_i`` from ``[0, s]`` if ``K_lin,i ≥ 0`` else ``[−s, 0]``, scale
+``s``; or the *relative rule*: ``k_i`` between 0 and ``f · K_lin,i``, used for the 6-state
+plants, where fewer than 1 in 10 000 sign-rule gains is even linearly stable), the
+evaluation horizon in seconds and a label.  The state is always all of the
+model's joints (named by :meth:`Plant.state_names`), measured from its equilibrium.
+
+Assets of dm_control and Gymnasium are read from the installed packages (located with
+``importlib.util.find_spec``, never copied); Gymnasium is the optional ``gym`` extra.
+A user MJCF (``--model PATH.xml``) gets :func:`user_card`: x0 = 0.1 on every joint
+position, 0 on the velocities; ``Q = I``, ``R = I``; the sign rule with ``s = max |K_lin|``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.plants.analytic import CartPoleAnalytic, CartPoleParams
+from hybridpg_mj.plants.base import Plant
+from hybridpg_mj.plants.model_error import ModelError, edit_mjcf, edit_params
+from hybridpg_mj.plants.mujoco_plant import MujocoPlant, model_path
+
+PAPER_BOX = ((-15.0, 0.0), (0.0, 15.0), (-15.0, 0.0), (0.0, 15.0))
+PAPER_X0 = (0.8, 0.8, 0.2, 0.2)
+
+
+def package_asset(package: str, relative: str, extra: str | None = None) -> Path:
+    """Path of ``relative`` inside the installed ``package`` (not imported, not copied)."""
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        hint = (f"pip install 'hybridpg_mj[{extra}]'" if extra
+                else f"pip install {package.replace('_', '-')}")
+        raise InputError(f"this plant needs the {package} package ({hint})")
+    path = Path(list(spec.submodule_search_locations)[0]) / relative
+    if not path.is_file():
+        raise InputError(f"{package} is installed but has no {relative}")
+    return path
+
+
+@dataclass(frozen=True)
+class MjcfSource:
+    """Where a MuJoCo card's model comes from and how it is stepped."""
+
+    locate: Callable[[], Path]
+    """The MJCF file."""
+    description: str
+    """Where it is, for people."""
+    frame_skip: int = 1
+    """Physics steps per control step."""
+    joints: tuple[str, ...] | None = None
+    actuators: tuple[str, ...] | None = None
+
+    def build(self, name: str, *, path: str | Path | None = None, dt: float | None = None,
+              integrator: str | None = None, model_error: ModelError | None = None,
+              keyframe: str | None = None) -> MujocoPlant:
+        edit = None if model_error is None or model_error.exact else edit_mjcf(model_error)
+        return MujocoPlant(path or self.locate(), self.joints, self.actuators, dt=dt,
+                           name=name, keyframe=keyframe, frame_skip=self.frame_skip,
+                           integrator=integrator, edit=edit)
+
+
+@dataclass(frozen=True)
+class TaskCard:
+    """A plant and its control task."""
+
+    name: str
+    label: str
+    """Title for figures and listings."""
+    source: MjcfSource | None
+    """The MJCF model (``None``: the analytic cart-pole)."""
+    x0: tuple[float, ...] | None
+    """Initial state (deviation from the equilibrium); ``None``: :func:`default_x0`."""
+    box: tuple[tuple[float, float], ...] | None = None
+    """Explicit model-free box per gain entry; ``None``: the sign rule with ``box_scale``."""
+    box_scale: float | None = None
+    """Scale ``s`` of the sign rule (``None``: ``max |K_lin|``)."""
+    box_relative: float | None = None
+    """Factor ``f`` of the relative rule: entry ``i`` from between 0 and ``f K_lin,i``
+    (used instead of the sign rule when set)."""
+    q: tuple[float, ...] | None = None
+    """Diagonal of Q (``None``: ones)."""
+    r: tuple[float, ...] | None = None
+    """Diagonal of R (``None``: ones)."""
+    horizon_s: float = 100.0
+    """Evaluation horizon (s) of the cost ``C(K)``."""
+    notes: str = ""
+    extra: str | None = None
+    """The optional dependency group it needs."""
+    tags: tuple[str, ...] = field(default_factory=tuple)
+
+    def build(self, *, path: str | Path | None = None, dt: float | None = None,
+              integrator: str | None = None, model_error: ModelError | None = None,
+              keyframe: str | None = None) -> Plant:
+        """The plant; with ``model_error`` the *nominal* (wrong) model of it."""
+        if self.source is None:
+            if path is not None or integrator is not None or keyframe is not None:
+                raise InputError(f"{self.name} is not a MuJoCo plant: no MJCF file, "
+                                 f"integrator or keyframe applies")
+            params = CartPoleParams()
+            if model_error is not None and not model_error.exact:
+                params = edit_params(params, model_error)
+            return CartPoleAnalytic(params, dt=dt or 0.05)
+        return self.source.build(self.name, path=path, dt=dt, integrator=integrator,
+                                 model_error=model_error, keyframe=keyframe)
+
+    def source_text(self) -> str:
+        return "the paper's equations (numpy)" if self.source is None else \
+            self.source.description
+
+
+def default_x0(plant: Plant) -> tuple[float, ...]:
+    """0.1 (m or rad) on every joint position, 0 on the velocities."""
+    nq = plant.n // 2
+    return tuple([0.1] * nq + [0.0] * (plant.n - nq))
+
+
+def sign_box(k_lin, scale: float) -> tuple[tuple[float, float], ...]:
+    """The sign rule: ``[0, s]`` for a gain entry ``K_lin,i ≥ 0``, else ``[−s, 0]``."""
+    return tuple((0.0, float(scale)) if k >= 0 else (-float(scale), 0.0)
+                 for k in k_lin.ravel())
+
+
+def relative_box(k_lin, factor: float) -> tuple[tuple[float, float], ...]:
+    """The relative rule: entry ``i`` uniform between 0 and ``factor · K_lin,i``."""
+    return tuple((min(0.0, factor * float(k)), max(0.0, factor * float(k)))
+                 for k in k_lin.ravel())
+
+
+def _dmc() -> Path:
+    return package_asset("dm_control", "suite/cartpole.xml")
+
+
+def _gym(name: str) -> Callable[[], Path]:
+    return lambda: package_asset("gymnasium", f"envs/mujoco/assets/{name}", extra="gym")
+
+
+TASKS: dict[str, TaskCard] = {
+    "cartpole": TaskCard(
+        "cartpole", "cart-pole (MuJoCo, the paper's parameters)",
+        MjcfSource(lambda: model_path("cartpole.xml"), "hybridpg_mj/models/cartpole.xml",
+                   joints=("slider", "hinge"), actuators=("force",)),
+        x0=PAPER_X0, box=PAPER_BOX,
+        notes="the paper's x0 and box (Section 4.2); tau = 0.05 s"),
+    "cartpole-analytic": TaskCard(
+        "cartpole-analytic", "cart-pole (the paper's equations, forward Euler)", None,
+        x0=PAPER_X0, box=PAPER_BOX, notes="Magdy et al. 2019 closed form; tau = 0.05 s"),
+    "dmc-cartpole": TaskCard(
+        "dmc-cartpole", "dm_control suite cart-pole",
+        MjcfSource(_dmc, "dm_control (installed): suite/cartpole.xml", frame_skip=5),
+        x0=(0.5, 0.5, 0.0, 0.0), box_scale=15.0,
+        notes="x0: K_lin saturates the actuator at first and still converges (from the "
+              "paper's x0 it falls); hinge axis +y; actuator saturates at ctrl = ±1 "
+              "(±10 N), slider limited to ±1.8 m; RK4 -> Euler at 0.01 s, 5 steps per "
+              "control step (tau = 0.05 s)"),
+    "gym-inverted-pendulum": TaskCard(
+        "gym-inverted-pendulum", "Gymnasium InvertedPendulum",
+        MjcfSource(_gym("inverted_pendulum.xml"),
+                   "gymnasium (installed): envs/mujoco/assets/inverted_pendulum.xml",
+                   frame_skip=2),
+        x0=(0.3, 0.3, 0.0, 0.0), box_scale=15.0, extra="gym",
+        notes="x0: K_lin converges (from (0.5, 0.5, 0, 0) it falls); pole tilted "
+              "1.67 mrad: the equilibrium search finds its upright; ctrl "
+              "saturates at ±3 (gear 100); RK4 -> Euler at 0.02 s, frame_skip 2 "
+              "(tau = 0.04 s, Gymnasium's)"),
+    "gym-inverted-double-pendulum": TaskCard(
+        "gym-inverted-double-pendulum", "Gymnasium InvertedDoublePendulum",
+        MjcfSource(_gym("inverted_double_pendulum.xml"),
+                   "gymnasium (installed): envs/mujoco/assets/inverted_double_pendulum.xml",
+                   frame_skip=5),
+        x0=(0.05, 0.05, 0.05, 0.0, 0.0, 0.0), box_relative=2.0, extra="gym",
+        notes="n = 6; gravity has a 1e-5 x component (the equilibrium search tilts the "
+              "poles); ctrl saturates at ±1 (gear 500); RK4 -> Euler at 0.01 s, "
+              "frame_skip 5 (tau = 0.05 s, Gymnasium's)"),
+    "double-cartpole": TaskCard(
+        "double-cartpole", "double cart-pole (MuJoCo, ours)",
+        MjcfSource(lambda: model_path("double_cartpole.xml"),
+                   "hybridpg_mj/models/double_cartpole.xml", frame_skip=5),
+        x0=(0.2, 0.1, 0.1, 0.0, 0.0, 0.0), box_relative=2.0,
+        notes="n = 6; parameters in the MJCF; Euler at 0.01 s, frame_skip 5 (tau = 0.05 s)"),
+}
+DEFAULT_TASK = "cartpole"
+
+
+def user_card(path: str | Path) -> TaskCard:
+    """The card of a user's MJCF file: every joint, the defaults of :func:`default_x0`."""
+    path = Path(path)
+    source = MjcfSource(lambda: path, str(path))
+    return TaskCard(path.stem, f"user model {path.name}", source, x0=None,
+                    notes="user MJCF: all hinge/slide joints, all actuators")
+
+
+def task(name: str) -> TaskCard:
+    """The card of a registered plant; unknown names raise :class:`InputError`."""
+    if name not in TASKS:
+        raise InputError(f"unknown plant {name!r}; choose one of {', '.join(TASKS)}")
+    return TASKS[name]
