@@ -19,6 +19,7 @@ import numpy as np
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.jsonio import dumps
 from hybridpg_mj.plants import DEFAULT_PLANT, PLANTS, make_plant
+from hybridpg_mj.plants.mujoco_plant import collected_warnings
 
 PAPER_X0 = [0.8, 0.8, 0.2, 0.2]
 
@@ -170,7 +171,8 @@ def cmd_cost(args: argparse.Namespace) -> int:
     if not np.linalg.norm(x0) > 0:
         raise InputError("--x0 must not be the equilibrium (all zeros)")
     Q, R = _weights(args, plant.n, plant.p)
-    horizon = args.T * plant.dt if args.T is not None else args.horizon
+    horizon = (args.T * plant.dt if args.T is not None
+               else args.horizon if args.horizon is not None else card.horizon_s)
     if args.T is not None and args.T * plant.dt > MAX_T * plant.dt:
         raise InputError(f"--T must be <= {MAX_T}")
     max_horizon = max(args.max_horizon, horizon)
@@ -220,7 +222,8 @@ def cmd_plants(args: argparse.Namespace) -> int:
                  "box": card.box if card.box is not None else (
                      {"relative": card.box_relative} if card.box_relative is not None
                      else {"sign_rule_scale": card.box_scale}),
-                 "horizon_s": card.horizon_s, "extra": card.extra, "notes": card.notes}
+                 "horizon_s": card.horizon_s, "settings": dict(card.settings),
+                 "extra": card.extra, "notes": card.notes}
         try:
             plant = card.build()
             entry.update(available=True, n=plant.n, p=plant.p, dt=plant.dt,
@@ -236,6 +239,8 @@ def cmd_plants(args: argparse.Namespace) -> int:
                  if c["available"] else f"not available: {c['why']}")
         print(f"{c['name']:<30} {c['label']}\n{'':<30} {c['source']}\n{'':<30} {where}\n"
               f"{'':<30} x0 = {list(c['x0'])}; {c['notes']}")
+        for preset, overrides in c["settings"].items():
+            print(f"{'':<30} with preset {preset}: {dumps(overrides)}")
     return 0
 
 
@@ -274,8 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 f"cartpole {PAPER_X0})")
     p.add_argument("--T", type=_horizon, default=None,
                    help=f"horizon of the cost in steps (<= {MAX_T}); overrides --horizon")
-    p.add_argument("--horizon", type=_seconds, default=100.0,
-                   help="horizon of the cost in seconds (default 100)")
+    p.add_argument("--horizon", type=_seconds, default=None,
+                   help="horizon of the cost in seconds (default: the task card's, 100)")
     p.add_argument("--max-horizon", type=_seconds, default=400.0,
                    help="cap in seconds of the verdict's automatic extension (default 400)")
     p.add_argument("--tol", type=_tolerance, default=1e-3,
@@ -308,6 +313,13 @@ def _experiment_commands():
     return cli_commands()
 
 
+def _warnings_notice(warnings: list[str]) -> None:
+    if warnings:
+        print(f"hybridpg: notice: MuJoCo warned {len(warnings)} times (e.g. "
+              f"{warnings[0].split('.')[0]!r}): simulations of failing gains, each counted as "
+              f"diverged", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``hybridpg`` (through :mod:`hybridpg_mj.__main__`); returns the exit
     status.  Ctrl-C: one line, 130; SIGTERM: one line, 143; either way the results directory
@@ -319,7 +331,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         with sigterm_raises():
             try:
                 args = build_parser().parse_args(argv)
-                return int(args.func(args) or 0)
+                with collected_warnings() as warnings:
+                    try:
+                        return int(args.func(args) or 0)
+                    finally:
+                        _warnings_notice(warnings)
             finally:  # a run that failed between its check of --out and its write
                 release_out_locks()
     except InputError as err:

@@ -90,3 +90,52 @@ def test_plot_redraws_identical_figures_without_simulating(result_dir, capsys):
 def test_plot_refuses_a_directory_without_results(tmp_path, capsys):
     assert main(["plot", str(tmp_path)]) == 2
     assert "not a results directory" in capsys.readouterr().err
+
+
+@pytest.fixture
+def tuned_card(monkeypatch):
+    """The cart-pole card with settings for ``default`` and a 50 s evaluation horizon."""
+    import dataclasses
+
+    from hybridpg_mj.plants import tasks
+
+    card = dataclasses.replace(tasks.TASKS["cartpole"], horizon_s=50.0,
+                               settings={"default": {"search": {"eta": 0.0042, "J": 2}}})
+    monkeypatch.setitem(tasks.TASKS, "cartpole", card)
+    return card
+
+
+def _printed(capsys, *argv):
+    assert main(["pendulum", *argv, "--print-config"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_card_settings_adapt_the_preset_and_the_user_still_wins(tuned_card, capsys, tmp_path):
+    c = _printed(capsys)
+    assert (c["search"]["eta"], c["search"]["J"], c["verdict"]["horizon_s"]) == (0.0042, 2, 50.0)
+    assert c["search"]["T"] == 600  # untouched fields stay the preset's
+    c = _printed(capsys, "--set", "search.eta=0.001")
+    assert (c["search"]["eta"], c["search"]["J"]) == (0.001, 2)
+    toml = tmp_path / "c.toml"
+    toml.write_text('[search]\neta = 0.003\n[verdict]\nhorizon_s = 80.0\n')
+    c = _printed(capsys, "--config", str(toml))
+    assert (c["search"]["eta"], c["search"]["J"], c["verdict"]["horizon_s"]) == (0.003, 2, 80.0)
+    # other presets get the horizon only; the paper's settings are never adapted
+    c = _printed(capsys, "--preset", "plain")
+    assert (c["search"]["eta"], c["verdict"]["horizon_s"]) == (2e-3, 50.0)
+    c = _printed(capsys, "--preset", "paper")
+    assert (c["search"]["eta"], c["search"]["J"], c["verdict"]["horizon_s"]) == (0.01, 3, 100.0)
+    # another plant (given by --set, a file or a flag) gets its own card's settings
+    c = _printed(capsys, "--set", "plant=cartpole-analytic")
+    assert (c["search"]["eta"], c["verdict"]["horizon_s"]) == (1e-3, 100.0)
+
+
+def test_card_settings_reach_sweep_units(tuned_card, tmp_path):
+    from hybridpg_mj.experiments.sweep import load_plan
+
+    plan = tmp_path / "s.toml"
+    plan.write_text('[[experiment]]\nkind = "pendulum"\nruns = 2\n'
+                    '[experiment.grid]\nplant = ["cartpole", "cartpole-analytic"]\n')
+    docs = {u.config["plant"]: u.config for u in load_plan(plan).units}
+    assert docs["cartpole"]["search"]["eta"] == 0.0042
+    assert docs["cartpole-analytic"]["search"]["eta"] == 1e-3

@@ -103,11 +103,13 @@ def _pendulum() -> Experiment:
         report=rep.report, summarise=pend.summary, table=rep.table,
         default_out=lambda c: Path("results") / f"pendulum-{_plant_out(c)}-{c.preset}",
         iterations=lambda c: c.search.M,
-        shortcuts=(*_plant_shortcuts(), RUNS, SEED, ITERATIONS, THREADS))
+        shortcuts=(*_plant_shortcuts(), RUNS, SEED, ITERATIONS, THREADS),
+        plant_settings=pend.plant_settings)
 
 
 def _mismatch() -> Experiment:
     from hybridpg_mj.experiments import mismatch as mm
+    from hybridpg_mj.experiments import pendulum as pend
 
     return Experiment(
         name="mismatch", help="hybrid warm starts from wrong or identified models",
@@ -116,7 +118,8 @@ def _mismatch() -> Experiment:
         table=mm.table,
         default_out=lambda c: Path("results") / f"mismatch-{_plant_out(c)}-{c.preset}",
         iterations=mm.iterations,
-        shortcuts=(*_plant_shortcuts()[:3], RUNS, SEED, ITERATIONS, THREADS))
+        shortcuts=(*_plant_shortcuts()[:3], RUNS, SEED, ITERATIONS, THREADS),
+        plant_settings=pend.plant_settings)
 
 
 def _synthetic() -> Experiment:

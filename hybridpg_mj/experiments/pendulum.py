@@ -22,7 +22,9 @@ The state is the deviation from the plant's equilibrium and the verdict always u
 true plant's linearisation there.
 
 ``run_pendulum`` is pure (it reports progress through a callback); ``write_pendulum``
-writes the results directory.  ``K*`` is :func:`reference_optimum` on the exact cost.
+writes the results directory.  ``K*`` is :func:`reference_optimum` on the exact cost from
+``K_lin``, restarted from the best final gain of the runs if that is lower
+(:func:`~hybridpg_mj.search.reference.best_known`).
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ from hybridpg_mj.experiments.results import check_run_settings, quantile
 from hybridpg_mj.plants import ModelError, Plant, TaskCard, task, user_card
 from hybridpg_mj.plants.tasks import default_x0, relative_box, sign_box
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
-from hybridpg_mj.search.reference import Optimum, reference_optimum
+from hybridpg_mj.search.reference import Optimum, best_known, reference_optimum
 from hybridpg_mj.verdict import (
     FixedWindows,
     LocalModel,
@@ -246,6 +248,18 @@ class PendulumConfig:
 def plant_card(config) -> TaskCard:
     """The task card of a config's plant (a user MJCF's generic card for ``model``)."""
     return user_card(config.model) if config.model else task(config.plant)
+
+
+def plant_settings(config) -> dict:
+    """The config overrides the config's plant needs under its preset (its task card's
+    :func:`~hybridpg_mj.plants.tasks.card_overrides`; none for an unknown plant, which
+    ``validate`` reports)."""
+    from hybridpg_mj.plants import TASKS
+    from hybridpg_mj.plants.tasks import card_overrides
+
+    if config.model is None and config.plant not in TASKS:
+        return {}
+    return card_overrides(plant_card(config), config.preset)
 
 
 def build_plant(config, model_error: ModelError | None = None) -> Plant:
@@ -453,6 +467,9 @@ def run_pendulum(
     K0 = np.concatenate([np.repeat(k_lin[None], runs, axis=0), K_mf])
     rngs = [run_generator(config.seed, method, j) for method in METHODS for j in range(runs)]
     result = policy_search(problem, K0, s, rngs, progress)
+    # K* is the best known optimum: BFGS again from a final gain that beats it
+    optimum = best_known(exact, optimum, result.K[:, -1], result.cost[:, -1], "the final gain "
+                         "of run")
     if id_samples:
         offset = np.where(np.arange(2 * runs) < runs, id_samples, 0)
         result = dataclasses.replace(result, samples=result.samples + offset[:, None])
@@ -553,6 +570,7 @@ def summary(res: PendulumResult) -> dict:
         "c_star": res.optimum.cost,
         "k_lin": res.k_lin,
         "k_star": res.optimum.K,
+        "k_star_start": res.optimum.start,
         "available_improvement": (res.c_lin - res.optimum.cost) / res.c_lin,
         "model_free_init_acceptance": res.init_accepted / res.init_draws,
         "model_free_init_draws": res.init_draws,
@@ -591,7 +609,8 @@ def provenance_record(res: PendulumResult) -> dict:
         "B": res.B,
         "k_star_optimizer": {"iterations": res.optimum.iterations,
                              "grad_norm": res.optimum.grad_norm,
-                             "message": res.optimum.message},
+                             "message": res.optimum.message,
+                             "start": res.optimum.start},
         "versions": versions(),
     }
 

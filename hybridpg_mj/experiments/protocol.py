@@ -5,6 +5,10 @@ An :class:`Experiment` is a frozen ``Config`` dataclass with presets, a pure
 writes the files.  :func:`resolve_config` turns the command line (``--preset``,
 ``--config FILE``, shortcut flags, ``--set KEY=VALUE``) into a validated config; the CLI
 (``experiments/commands.py``) does the rest the same way for every experiment.
+
+An experiment on a plant may adapt its preset to the plant (``plant_settings``: the task
+card's settings for that preset): the layers are applied once to find the plant, then
+again on the adapted preset, so the user's file and ``--set`` always win.
 """
 
 from __future__ import annotations
@@ -50,21 +54,43 @@ class Experiment:
     iterations: Callable[[Any], int]
     """Length of the progress bar (the search's M)."""
     shortcuts: Sequence[Shortcut] = field(default_factory=tuple)
+    plant_settings: Callable[[Any], Mapping] | None = None
+    """``plant_settings(config)``: overrides the config's plant needs under its preset
+    (:func:`hybridpg_mj.plants.tasks.card_overrides`); ``None``: no plants."""
+
+
+def build_config(exp: Experiment, preset: str, layers: Sequence[Mapping]) -> Any:
+    """The preset adapted to the plant, then ``layers`` (nested override dicts) in order;
+    not validated."""
+    if preset not in exp.presets:
+        raise InputError(f"unknown preset {preset!r} for {exp.name}; choose one of "
+                         f"{', '.join(exp.presets)}")
+
+    def layered(base: Any) -> Any:
+        for layer in layers:
+            if layer:
+                base = from_dict(exp.config_type, layer, base=base)
+        return base
+
+    config = layered(exp.presets[preset]())
+    if exp.plant_settings is None:
+        return config
+    adapted = exp.plant_settings(config)
+    if not adapted:
+        return config
+    return layered(from_dict(exp.config_type, adapted, base=exp.presets[preset]()))
 
 
 def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
                    shortcuts: Mapping[str, Any], overrides: Sequence[str]) -> Any:
-    """The preset, then the file, then the shortcut flags, then ``--set``; validated."""
-    if preset not in exp.presets:
-        raise InputError(f"unknown preset {preset!r} for {exp.name}; choose one of "
-                         f"{', '.join(exp.presets)}")
-    config = exp.presets[preset]()
+    """The preset (adapted to the plant), then the file, then the shortcut flags, then
+    ``--set``; validated."""
+    data: dict = {}
     if config_file is not None:
         data = dict(load_file(config_file))
         kind = data.pop("experiment", exp.name)
         if kind != exp.name:
             raise InputError(f"--config {config_file} is a {kind!r} config, not {exp.name!r}")
-        config = from_dict(exp.config_type, data, base=config)
     short: dict = {}
     for key, value in shortcuts.items():
         if value is None:
@@ -74,10 +100,7 @@ def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
         for part in head:
             node = node.setdefault(part, {})
         node[last] = value
-    if short:
-        config = from_dict(exp.config_type, short, base=config)
-    if overrides:
-        config = from_dict(exp.config_type, overrides_to_dict(overrides), base=config)
+    config = build_config(exp, preset, [data, short, overrides_to_dict(overrides)])
     config.validate()
     return config
 

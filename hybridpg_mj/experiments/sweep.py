@@ -67,6 +67,7 @@ from typing import Any
 from hybridpg_mj import __version__
 from hybridpg_mj.config import from_dict, load_file, to_dict
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.protocol import build_config
 from hybridpg_mj.interrupts import deferred
 from hybridpg_mj.jsonio import dumps, jsonable
 
@@ -207,13 +208,12 @@ def load_plan(path: Path) -> Plan:
                 raise InputError(f"{at}: {key} is given twice (as a key and in set)")
             fixed[key] = value
         grid = _grid(entry, fixed, at)
-        base = exp.presets[preset]()
         for j, values in enumerate(itertools.product(*grid.values())):
             point = dict(zip(grid, values, strict=True))
             overrides = {**fixed, **point}
             label = f"{at}, point {j + 1} {dumps(point)}" if grid else at
             try:
-                config = from_dict(exp.config_type, _nest(overrides), base=base)
+                config = build_config(exp, preset, [_nest(overrides)])
                 config.validate()
             except InputError as err:
                 raise InputError(f"{label}: {err}") from None

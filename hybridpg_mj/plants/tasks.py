@@ -17,15 +17,22 @@ position, 0 on the velocities; ``Q = I``, ``R = I``; the sign rule with ``s = ma
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.plants.analytic import CartPoleAnalytic, CartPoleParams
 from hybridpg_mj.plants.base import Plant
 from hybridpg_mj.plants.model_error import ModelError, edit_mjcf, edit_params
 from hybridpg_mj.plants.mujoco_plant import MujocoPlant, model_path
+
+
+def _for_default(search: dict) -> dict:
+    """Settings for the ``default`` preset and ``budget`` (the default at T = 2000)."""
+    return {"default": {"search": search}, "budget": {"search": search}}
+
 
 PAPER_BOX = ((-15.0, 0.0), (0.0, 15.0), (-15.0, 0.0), (0.0, 15.0))
 PAPER_X0 = (0.8, 0.8, 0.2, 0.2)
@@ -89,7 +96,10 @@ class TaskCard:
     r: tuple[float, ...] | None = None
     """Diagonal of R (``None``: ones)."""
     horizon_s: float = 100.0
-    """Evaluation horizon (s) of the cost ``C(K)``."""
+    """Evaluation horizon (s) of the cost ``C(K)`` (the config's ``verdict.horizon_s``)."""
+    settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Preset name -> nested config overrides this plant needs with that preset
+    (``{"default": {"search": {"eta": 2e-4}}}``); see :func:`card_overrides`."""
     notes: str = ""
     extra: str | None = None
     """The optional dependency group it needs."""
@@ -113,6 +123,17 @@ class TaskCard:
     def source_text(self) -> str:
         return "the paper's equations (numpy)" if self.source is None else \
             self.source.description
+
+
+def card_overrides(card: TaskCard, preset: str) -> dict:
+    """The config overrides of ``card`` under ``preset``: its evaluation horizon and its
+    settings for that preset (none for ``paper``: the paper's settings stay the paper's)."""
+    if preset == "paper":
+        return {}
+    out: dict = {"verdict": {"horizon_s": card.horizon_s}}
+    for key, value in card.settings.get(preset, {}).items():
+        out[key] = {**out.get(key, {}), **value} if isinstance(value, Mapping) else value
+    return out
 
 
 def default_x0(plant: Plant) -> tuple[float, ...]:
@@ -155,6 +176,9 @@ TASKS: dict[str, TaskCard] = {
         "dmc-cartpole", "dm_control suite cart-pole",
         MjcfSource(_dmc, "dm_control (installed): suite/cartpole.xml", frame_skip=5),
         x0=(0.5, 0.5, 0.0, 0.0), box_scale=15.0,
+        # the default's 0.1 trust region steps past the edge where the saturating
+        # actuator can still catch the pole (every run fell at iteration 9; README)
+        settings=_for_default({"max_step": 0.02}),
         notes="x0: K_lin saturates the actuator at first and still converges (from the "
               "paper's x0 it falls); hinge axis +y; actuator saturates at ctrl = ±1 "
               "(±10 N), slider limited to ±1.8 m; RK4 -> Euler at 0.01 s, 5 steps per "
@@ -165,6 +189,9 @@ TASKS: dict[str, TaskCard] = {
                    "gymnasium (installed): envs/mujoco/assets/inverted_pendulum.xml",
                    frame_skip=2),
         x0=(0.3, 0.3, 0.0, 0.0), box_scale=15.0, extra="gym",
+        # K_lin is within 0.018 % of K*: the default's η = 1e-3 gets 95 % of it in 120
+        # iterations, η = 3e-3 all of it (README)
+        settings=_for_default({"eta": 3e-3}),
         notes="x0: K_lin converges (from (0.5, 0.5, 0, 0) it falls); pole tilted "
               "1.67 mrad: the equilibrium search finds its upright; ctrl "
               "saturates at ±3 (gear 100); RK4 -> Euler at 0.02 s, frame_skip 2 "
@@ -175,6 +202,9 @@ TASKS: dict[str, TaskCard] = {
                    "gymnasium (installed): envs/mujoco/assets/inverted_double_pendulum.xml",
                    frame_skip=5),
         x0=(0.05, 0.05, 0.05, 0.0, 0.0, 0.0), box_relative=2.0, extra="gym",
+        # gear 500: the cost is ~10x steeper in K than the cart-pole's; η = 1e-3 makes
+        # every run climb to rho >= 1.  J = d = 6 is the default's full orthogonal frame
+        settings=_for_default({"eta": 3e-4, "J": 6}),
         notes="n = 6; gravity has a 1e-5 x component (the equilibrium search tilts the "
               "poles); ctrl saturates at ±1 (gear 500); RK4 -> Euler at 0.01 s, "
               "frame_skip 5 (tau = 0.05 s, Gymnasium's)"),
