@@ -120,3 +120,22 @@ def test_bad_config_is_rejected():
         SearchConfig(estimator="nope").validate()
     with pytest.raises(ValueError, match="eta"):
         SearchConfig(eta=0).validate()
+
+
+def test_best_known_restarts_bfgs_from_a_better_gain_and_keeps_the_lower():
+    from hybridpg_mj.search.reference import best_known, reference_optimum
+
+    # a double well in k[0,0] (local minimum near +1, cost ~0.5; global near -1, ~0), a
+    # parabola in k[0,1]
+    def cost(K):
+        a, b = K[:, 0, 0], K[:, 0, 1]
+        return (a * a - 1) ** 2 + 0.25 * (a + 1) ** 2 / (1 + a * a) + b * b
+
+    local = reference_optimum(cost, np.array([[1.2, 0.3]]))
+    assert local.K[0, 0] > 0 and local.start == "K_lin"
+    worse = best_known(cost, local, np.array([[[1.5, 1.0]]]), cost(np.array([[[1.5, 1.0]]])))
+    assert worse is local  # nothing beat K*: no restart
+    cand = np.array([[[1.5, 1.0]], [[-0.9, 0.2]]])
+    found = best_known(cost, local, cand, cost(cand))
+    assert found.K[0, 0] < 0 and found.cost < local.cost - 0.1
+    assert found.start.endswith(" 1") and abs(found.K[0, 1]) < 1e-4

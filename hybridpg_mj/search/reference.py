@@ -2,6 +2,11 @@
 
 BFGS (scipy) with central-difference gradients, every gradient one batch of ``2 d``
 rollouts, started from ``K_lin``.  Deterministic: the same cost gives the same ``K*``.
+
+Where an actuator saturates the cost has kinks, and BFGS can stop short of a minimum (it
+did on ``dmc-cartpole``, where the searches ended 0.4 % of C(K_lin) lower).  ``K*`` is
+therefore the *best known* optimum: :func:`best_known` restarts BFGS from any gain
+that beats it by more than ``rtol`` and keeps the lower of the two.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ class Optimum:
     grad_norm: float
     iterations: int
     message: str
+    start: str = "K_lin"
+    """Where BFGS started (``"K_lin"``, or the gain of :func:`best_known`)."""
 
 
 def reference_optimum(
@@ -38,10 +45,27 @@ def reference_optimum(
 
     def g(k: np.ndarray) -> np.ndarray:
         c = cost(np.concatenate([k + E, k - E]).reshape(2 * d, *shape))
-        out = (c[:d] - c[d:]) / (2 * h)
+        with np.errstate(invalid="ignore"):  # inf − inf: a failed pair, no information
+            out = (c[:d] - c[d:]) / (2 * h)
         return np.where(np.isfinite(out), out, 0.0)
 
     res = scipy.optimize.minimize(f, K0.ravel(), jac=g, method="BFGS", options={"gtol": gtol})
     return Optimum(K=res.x.reshape(shape), cost=float(res.fun),
                    grad_norm=float(np.linalg.norm(g(res.x))), iterations=int(res.nit),
                    message=str(res.message))
+
+
+def best_known(
+    cost: Callable[[np.ndarray], np.ndarray], optimum: Optimum, candidates: np.ndarray,
+    candidate_costs: np.ndarray, what: str = "a search's final gain", rtol: float = 1e-6,
+) -> Optimum:
+    """``optimum``, or BFGS restarted from the best of ``candidates: (b, p, n)`` (costs
+    ``(b,)``) when that is below ``(1 − rtol) C*``; the lower of the two."""
+    c = np.where(np.isfinite(candidate_costs), candidate_costs, np.inf)
+    if not len(c) or not c.min() < (1 - rtol) * optimum.cost:
+        return optimum
+    i = int(np.argmin(c))
+    again = reference_optimum(cost, candidates[i])
+    again = Optimum(again.K, again.cost, again.grad_norm, again.iterations, again.message,
+                    start=f"{what} {i}")
+    return again if again.cost < optimum.cost else optimum
