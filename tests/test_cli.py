@@ -132,3 +132,19 @@ def test_bad_out_paths_are_one_line_and_leave_nothing(capsys, tmp_path, monkeypa
     assert code == 0, err
     assert (work / "summary.json").exists() and not list(tmp_path.glob(".*partial*"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt", "work"]
+
+
+def test_mujoco_warnings_become_one_notice_and_the_handler_is_restored(capfd):
+    import mujoco
+
+    pytest.importorskip("gymnasium")
+    # a gain with which MuJoCo warns about an unstable simulation (Nan in QACC)
+    code = main(["cost", "--plant", "gym-inverted-double-pendulum", "--K",
+                 "[[-50, -50, -50, -50, -50, -50]]", "--json"])
+    assert code == 0
+    out, err = capfd.readouterr()
+    assert "WARNING" not in out + err
+    notices = [line for line in err.splitlines() if "MuJoCo warned" in line]
+    assert len(notices) == 1 and "diverged" in notices[0]
+    assert json.loads(out)["outcome"] in ("diverged", "unstable")
+    assert mujoco.get_mju_user_warning() is None

@@ -30,8 +30,10 @@ input the plant received.  Joint ranges are MuJoCo's own limit constraints.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.resources
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import mujoco
@@ -411,3 +413,18 @@ class MujocoPlant(Plant):
         if self.notices:
             out["notices"] = list(self.notices)
         return out
+
+
+@contextlib.contextmanager
+def collected_warnings() -> Iterator[list[str]]:
+    """MuJoCo's warnings (printed to stdout by default, e.g. "Nan, Inf or huge value in
+    QACC") collected into the yielded list instead.  The rollout engine already counts
+    them per rollout as divergence (:meth:`MujocoSimulator.faulted`), so the CLI prints
+    one summary notice rather than one line per failing gain."""
+    seen: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(seen.append)
+    try:
+        yield seen
+    finally:
+        mujoco.set_mju_user_warning(previous)
