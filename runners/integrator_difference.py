@@ -49,7 +49,8 @@ from hybridpg_mj.rollout import evaluate
 from hybridpg_mj.search.problem import Problem
 from hybridpg_mj.verdict import VerdictConfig, plant_local_model
 
-RK4_PLANTS = ("dmc-cartpole", "gym-inverted-pendulum", "gym-inverted-double-pendulum")
+RK4_PLANTS = ("dmc-cartpole", "dmc-cartpole-wall", "gym-inverted-pendulum",
+              "gym-inverted-double-pendulum")
 
 
 @dataclass(frozen=True)

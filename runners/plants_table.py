@@ -2,13 +2,14 @@
 
     python runners/plants_table.py [--out results/plants] [--runs 10] [--seed 0]
                                    [--preset default] [--plants cartpole dmc-cartpole ...]
-                                   [--force]
+                                   [--force] [--quick]
 
 Each row is exactly ``hybridpg pendulum --plant NAME --preset P --runs N --seed S --quiet``
 (the same command path, so each card's settings for the preset apply; ``hybridpg plants``
 lists them), written to ``OUT/NAME/``.  A plant whose optional package is missing is
 listed as not available.  Prints the markdown table and writes ``OUT/plants.md`` and
 ``OUT/plants.json`` (strict JSON: ``null`` samples mean the median run never reached 98 %).
+``--quick``: 2 runs of 3 iterations per plant (a smoke test, not a measurement).
 """
 
 from __future__ import annotations
@@ -30,13 +31,15 @@ def run_plant(name: str, out: Path, args: argparse.Namespace) -> dict:
     path = out / name
     argv = ["pendulum", "--plant", name, "--preset", args.preset, "--runs", str(args.runs),
             "--seed", str(args.seed), "--out", str(path), "--quiet", "--force"]
+    if args.quick:
+        argv[5:7] = ["--runs", "2", "--iterations", "3"]
     t0 = time.perf_counter()
     code = cli_main(argv)
     if code != 0:
         return {"plant": name, "available": False, "exit_status": code}
     summary = json.loads((path / "summary.json").read_text())
     return {"plant": name, "available": True, "wall_s": time.perf_counter() - t0,
-            "command": "hybridpg " + " ".join(argv[:-4]), "settings":
+            "command": "hybridpg " + " ".join([*argv[:-4], "--quiet"]), "settings":
             dict(TASKS[name].settings.get(args.preset, {})), "summary": summary}
 
 
@@ -79,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--preset", default="default")
     p.add_argument("--plants", nargs="+", default=list(TASKS), choices=list(TASKS))
+    p.add_argument("--quick", action="store_true", help="2 runs of 3 iterations per plant")
     p.add_argument("--force", action="store_true",
                    help="replace OUT/plants.json and OUT/plants.md if they exist")
     args = p.parse_args(argv)

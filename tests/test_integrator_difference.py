@@ -58,8 +58,17 @@ def test_own_euler_loop_reproduces_the_project(runner, name):
     assert np.abs(A_fd - A).max() < 1e-9 and np.abs(B_fd - B).max() < 1e-9
 
 
-def test_rk4_cost_of_k_lin_on_dmc_cartpole(runner):
-    """K_lin (from the Euler plant) on the original RK4 dmc-cartpole: finite cost, linearly
+def _card_gain(runner, name: str):
+    """The card's Euler plant, task weights, K_lin, physics step h and frame_skip."""
+    _skip_without_assets(name)
+    plant = TASKS[name].build()
+    w = runner.card_weights(name, plant)
+    A, B = linearize(plant)
+    return plant, w, lqr(A, B, w.Q, w.R).K, float(plant.model.opt.timestep), plant.frame_skip
+
+
+def test_rk4_cost_of_k_lin_on_dmc_cartpole_wall(runner):
+    """K_lin (from the Euler plant) on the original RK4 dmc-cartpole-wall: finite cost, linearly
     stable, and the difference is a first-order discretisation error.
 
     Bound: Euler's error is O(h) against RK4 (max |ΔA| 3.8e-3 at h = 0.01 s, 3.8e-4 at
@@ -70,12 +79,7 @@ def test_rk4_cost_of_k_lin_on_dmc_cartpole(runner):
     difference, or one that does not shrink with h, means a change in the plant or in
     this comparison, not Euler's known step error.
     """
-    _skip_without_assets("dmc-cartpole")
-    plant = TASKS["dmc-cartpole"].build()
-    w = runner.card_weights("dmc-cartpole", plant)
-    A, B = linearize(plant)
-    K = lqr(A, B, w.Q, w.R).K
-    h, fs = float(plant.model.opt.timestep), plant.frame_skip
+    plant, w, K, h, fs = _card_gain(runner, "dmc-cartpole-wall")
     rk4 = runner.StepMap(runner.rk4_model(plant, h), plant, fs)
     A_r, B_r = rk4.linearise(1e-6)
     assert runner.spectral_radius(A_r - B_r @ K) < 1
@@ -88,3 +92,13 @@ def test_rk4_cost_of_k_lin_on_dmc_cartpole(runner):
     coarse_gap, fine_gap = abs(C_e - C_r) / C_r, abs(C_fine - C_r) / C_r
     assert coarse_gap < 0.1
     assert fine_gap < coarse_gap / 5
+
+
+def test_dmc_cartpole_task_does_not_depend_on_the_integrator(runner):
+    """The card's x0 was chosen so that the task is the same under RK4 and Euler (no wall
+    contact, well inside K_lin's region of attraction): measured 6.8e-6; bound 1e-3."""
+    plant, w, K, h, fs = _card_gain(runner, "dmc-cartpole")
+    rk4 = runner.StepMap(runner.rk4_model(plant, h), plant, fs).closed_loop(K, w)
+    euler = runner.StepMap(plant.model, plant, fs).closed_loop(K, w)
+    assert rk4.constrained == 0 and euler.constrained == 0
+    assert abs(euler.cost - rk4.cost) < 1e-3 * rk4.cost

@@ -46,3 +46,18 @@ def test_fig3_runner_quick_with_theory_and_recording(tmp_path):
     assert theory["ratio_empirical_over_theoretical"]["theorem"] > 1  # the bound is conservative
     assert (out / "recording.rrd").stat().st_size > 0
     assert (out / "fig3a_improvement_vs_ell.png").exists()
+
+
+def test_plants_table_runner_quick(tmp_path):
+    proc = _run("plants_table.py", "--quick", "--plants", "cartpole-analytic", "double-cartpole",
+                "--out", "plants", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads((tmp_path / "plants" / "plants.json").read_text())["rows"]
+    assert [r["plant"] for r in rows] == ["cartpole-analytic", "double-cartpole"]
+    for r in rows:
+        assert r["available"] and r["summary"]["runs"] == 2
+        assert r["command"].startswith(f"hybridpg pendulum --plant {r['plant']} ")
+        assert f"| {r['plant']} |" in proc.stdout
+    again = _run("plants_table.py", "--quick", "--plants", "cartpole-analytic", "--out", "plants",
+                 cwd=tmp_path)
+    assert again.returncode == 2 and "--force" in again.stderr

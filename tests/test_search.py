@@ -139,3 +139,17 @@ def test_best_known_restarts_bfgs_from_a_better_gain_and_keeps_the_lower():
     found = best_known(cost, local, cand, cost(cand))
     assert found.K[0, 0] < 0 and found.cost < local.cost - 0.1
     assert found.start.endswith(" 1") and abs(found.K[0, 1]) < 1e-4
+
+
+def test_multistart_keeps_the_lowest_minimum_over_scaled_starts():
+    from hybridpg_mj.search.reference import multistart
+
+    def cost(K):  # the double well above; no finite cost beyond |a| > 3
+        a, b = K[:, 0, 0], K[:, 0, 1]
+        c = (a * a - 1) ** 2 + 0.25 * (a + 1) ** 2 / (1 + a * a) + b * b
+        return np.where(np.abs(a) > 3, np.inf, c)
+
+    K0 = np.array([[1.2, 0.3]])
+    assert multistart(cost, K0, (1.0,)).K[0, 0] > 0
+    both = multistart(cost, K0, (1.0, 3.0, -0.8))  # 3.0: infinite, skipped
+    assert both.K[0, 0] < 0 and both.start == "-0.8 K_lin"

@@ -24,7 +24,7 @@ GYM = ("gym-inverted-pendulum", "gym-inverted-double-pendulum")
 def _needs(name):
     if name in GYM:
         pytest.importorskip("gymnasium")
-    if name == "dmc-cartpole":
+    if name.startswith("dmc-"):
         pytest.importorskip("dm_control")
 
 
@@ -47,13 +47,13 @@ def test_builtin_plant_linearises_and_its_lqr_gain_converges_from_x0(name):
                                atol=1e-9)
 
 
-@pytest.mark.parametrize("name", ["dmc-cartpole", *GYM])
+@pytest.mark.parametrize("name", ["dmc-cartpole", "dmc-cartpole-wall", *GYM])
 def test_third_party_assets_come_from_the_installed_package(name):
     """dm_control's and Gymnasium's MJCF files are read where pip installed them
     (site-packages), never from a copy in this source tree."""
     _needs(name)
     path = make_plant(name).path.resolve()
-    package = "dm_control" if name == "dmc-cartpole" else "gymnasium"
+    package = "dm_control" if name.startswith("dmc-") else "gymnasium"
     parts = path.parts
     assert "site-packages" in parts and parts[parts.index("site-packages") + 1] == package
     for ours in (ROOT / "models", ROOT / "hybridpg_mj"):

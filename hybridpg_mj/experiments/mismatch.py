@@ -49,7 +49,7 @@ from hybridpg_mj.experiments.results import check_run_settings, quantile
 from hybridpg_mj.plants import ModelError
 from hybridpg_mj.plants.model_error import FACTORS
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
-from hybridpg_mj.search.reference import Optimum, reference_optimum
+from hybridpg_mj.search.reference import Optimum, multistart
 from hybridpg_mj.verdict import LocalModel, VerdictConfig, plant_local_model
 
 
@@ -91,6 +91,8 @@ class MismatchConfig:
     """Rollout threads (None: all cores)."""
     verdict: VerdictConfig = VerdictConfig()
     """How a gain is judged."""
+    k_star_scales: tuple[float, ...] = (1.0, 0.5, 0.7, 1.4, 2.0)
+    """K* is the lowest BFGS minimum from ``s · K_lin`` over these ``s`` (as in pendulum)."""
 
     def validate(self) -> None:
         from hybridpg_mj.experiments.pendulum import PendulumConfig
@@ -98,7 +100,8 @@ class MismatchConfig:
         check_run_settings(self.runs, self.seed, self.search)
         PendulumConfig(plant=self.plant, model=self.model, integrator=self.integrator,
                        task=self.task, verdict=self.verdict, threads=self.threads,
-                       runs=self.runs, search=self.search).validate()
+                       runs=self.runs, search=self.search,
+                       k_star_scales=self.k_star_scales).validate()
         for name in self.parameters:
             if name not in FACTORS:
                 raise InputError(f"parameters: {name!r} is not one of {', '.join(FACTORS)}")
@@ -189,7 +192,7 @@ def run_mismatch(config: MismatchConfig,
     c_fd = float(verdict(k_fd[None])[0][0])
     if not np.isfinite(c_fd):
         raise InputError(f"K_lin does not stabilise the plant from x0 = {list(tk.x0)}")
-    optimum = reference_optimum(lambda K: verdict(K)[0], k_fd)
+    optimum = multistart(lambda K: verdict(K)[0], k_fd, config.k_star_scales)
 
     def nominal_gain(parameter: str, factor: float) -> np.ndarray | None:
         err = ModelError(**{parameter: factor})

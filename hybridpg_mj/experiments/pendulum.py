@@ -22,9 +22,9 @@ The state is the deviation from the plant's equilibrium and the verdict always u
 true plant's linearisation there.
 
 ``run_pendulum`` is pure (it reports progress through a callback); ``write_pendulum``
-writes the results directory.  ``K*`` is :func:`reference_optimum` on the exact cost from
-``K_lin``, restarted from the best final gain of the runs if that is lower
-(:func:`~hybridpg_mj.search.reference.best_known`).
+writes the results directory.  ``K*`` is the best known optimum of the exact cost: BFGS
+from ``s · K_lin`` for ``config.k_star_scales``, then from the best final gain of the runs
+if that is lower (:mod:`hybridpg_mj.search.reference`).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ from hybridpg_mj.experiments.results import check_run_settings, quantile
 from hybridpg_mj.plants import ModelError, Plant, TaskCard, task, user_card
 from hybridpg_mj.plants.tasks import default_x0, relative_box, sign_box
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
-from hybridpg_mj.search.reference import Optimum, best_known, reference_optimum
+from hybridpg_mj.search.reference import Optimum, best_known, multistart
 from hybridpg_mj.verdict import (
     FixedWindows,
     LocalModel,
@@ -213,6 +213,10 @@ class PendulumConfig:
     """Rollout threads (None: all cores)."""
     verdict: VerdictConfig = VerdictConfig()
     """How a gain is judged; ``C(K)`` is the sum over ``verdict.horizon_s``."""
+    k_star_scales: tuple[float, ...] = (1.0, 0.5, 0.7, 1.4, 2.0)
+    """K* is the lowest BFGS minimum from ``s · K_lin`` over these ``s`` (the true
+    plant's K_lin; starts with an infinite cost are skipped), then from the best final
+    gain of the runs if that is lower (``summary.k_star_start`` says which)."""
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
@@ -239,6 +243,10 @@ class PendulumConfig:
             raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
         if not 1 <= self.max_init_draws <= 1_000_000_000:
             raise InputError(f"max_init_draws must be in [1, 1e9], got {self.max_init_draws}")
+        if not self.k_star_scales or not all(
+                math.isfinite(s) and s > 0 for s in self.k_star_scales):
+            raise InputError(f"k_star_scales must be finite and > 0 (and not empty), got "
+                             f"{list(self.k_star_scales)}")
         if self.threads is not None and not 1 <= self.threads <= 256:
             raise InputError(f"threads must be in [1, 256], got {self.threads}")
         n = len(self.task.x0) if self.task.x0 is not None else 6
@@ -456,7 +464,8 @@ def run_pendulum(
     if not np.isfinite(c_lin):
         raise InputError(f"K_lin does not stabilise {name} from x0 = {list(tk.x0)} "
                          f"(set task.x0 closer to the equilibrium)")
-    optimum = reference_optimum(exact, k_lin if config.linear_model == "fd" else k_fd)
+    optimum = multistart(exact, k_lin if config.linear_model == "fd" else k_fd,
+                         config.k_star_scales)
     t_ref = time.perf_counter()
 
     init_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(0,)))

@@ -175,14 +175,28 @@ TASKS: dict[str, TaskCard] = {
     "dmc-cartpole": TaskCard(
         "dmc-cartpole", "dm_control suite cart-pole",
         MjcfSource(_dmc, "dm_control (installed): suite/cartpole.xml", frame_skip=5),
+        x0=(0.0, 0.5, 0.0, 0.0), box_scale=15.0,
+        # a cliff (the pole falls) within 0.1 of K_lin and an ill-conditioned valley:
+        # η = 3e-3 under a 0.02 trust region for 240 iterations (README, "Plants")
+        settings={"default": {"search": {"eta": 3e-3, "max_step": 0.02, "M": 240}},
+                  "budget": {"search": {"eta": 3e-3, "max_step": 0.02}}},
+        notes="x0: K_lin saturates the actuator for 6 control steps, the cart stays off "
+              "the slider's ends (|y| <= 1.43 m) and C(K_lin) agrees with RK4's to 1e-5; "
+              "hinge axis +y; actuator saturates "
+              "at ctrl = ±1 (±10 N), slider limited to ±1.8 m; RK4 -> Euler at 0.01 s, "
+              "5 steps per control step (tau = 0.05 s)"),
+    "dmc-cartpole-wall": TaskCard(
+        "dmc-cartpole-wall", "dm_control suite cart-pole, driven onto the slider's end",
+        MjcfSource(_dmc, "dm_control (installed): suite/cartpole.xml", frame_skip=5),
         x0=(0.5, 0.5, 0.0, 0.0), box_scale=15.0,
         # the default's 0.1 trust region steps past the edge where the saturating
-        # actuator can still catch the pole (every run fell at iteration 9; README)
+        # actuator can still catch the pole (every run fell at iteration 9)
         settings=_for_default({"max_step": 0.02}),
-        notes="x0: K_lin saturates the actuator at first and still converges (from the "
-              "paper's x0 it falls); hinge axis +y; actuator saturates at ctrl = ±1 "
-              "(±10 N), slider limited to ±1.8 m; RK4 -> Euler at 0.01 s, 5 steps per "
-              "control step (tau = 0.05 s)"),
+        tags=("stress",),
+        notes="a stress case outside the paper's smooth f(x): from this x0 K_lin drives "
+              "the cart onto the slider's end (±1.8 m, a contact); the best known K* "
+              "(about 0.4 K_lin) lies in another basin than K_lin's; otherwise "
+              "dmc-cartpole"),
     "gym-inverted-pendulum": TaskCard(
         "gym-inverted-pendulum", "Gymnasium InvertedPendulum",
         MjcfSource(_gym("inverted_pendulum.xml"),

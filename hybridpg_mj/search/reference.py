@@ -3,10 +3,12 @@
 BFGS (scipy) with central-difference gradients, every gradient one batch of ``2 d``
 rollouts, started from ``K_lin``.  Deterministic: the same cost gives the same ``K*``.
 
-Where an actuator saturates the cost has kinks, and BFGS can stop short of a minimum (it
-did on ``dmc-cartpole``, where the searches ended 0.4 % of C(K_lin) lower).  ``K*`` is
-therefore the *best known* optimum: :func:`best_known` restarts BFGS from any gain
-that beats it by more than ``rtol`` and keeps the lower of the two.
+Where an actuator saturates or a joint hits its limit the cost has kinks and more than
+one basin, and BFGS from ``K_lin`` can stop short of the lowest minimum (on
+``dmc-cartpole`` it did).  ``K*`` is therefore the *best known* optimum:
+:func:`multistart` runs BFGS from ``K_lin`` and from scaled copies ``s K_lin`` and keeps
+the lowest; :func:`best_known` then restarts BFGS from any gain the search found that
+beats it by more than ``rtol`` (a safety net, reported in ``Optimum.start``).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ class Optimum:
     iterations: int
     message: str
     start: str = "K_lin"
-    """Where BFGS started (``"K_lin"``, or the gain of :func:`best_known`)."""
+    """Where BFGS started: ``"K_lin"``, ``"0.5 K_lin"`` (:func:`multistart`) or a search's
+    gain (:func:`best_known`)."""
 
 
 def reference_optimum(
@@ -53,6 +56,26 @@ def reference_optimum(
     return Optimum(K=res.x.reshape(shape), cost=float(res.fun),
                    grad_norm=float(np.linalg.norm(g(res.x))), iterations=int(res.nit),
                    message=str(res.message))
+
+
+def multistart(
+    cost: Callable[[np.ndarray], np.ndarray], K0: np.ndarray, scales: tuple[float, ...]
+) -> Optimum:
+    """The lowest of BFGS from ``s · K0`` for each ``s`` in ``scales`` whose cost is finite
+    (``1`` first; ties keep the earlier start)."""
+    best: Optimum | None = None
+    for s in scales:
+        start = s * K0
+        if not np.isfinite(cost(start[None])[0]):
+            continue
+        o = reference_optimum(cost, start)
+        o = Optimum(o.K, o.cost, o.grad_norm, o.iterations, o.message,
+                    start="K_lin" if s == 1 else f"{s:g} K_lin")
+        if best is None or o.cost < (1 - 1e-9) * best.cost:  # rounding keeps the earlier
+            best = o
+    if best is None:
+        raise ValueError("no start s K0 has a finite cost")
+    return best
 
 
 def best_known(
