@@ -5,7 +5,7 @@ rollouts, started from ``K_lin``.  Deterministic: the same cost gives the same `
 
 Where an actuator saturates or a joint hits its limit the cost has kinks and more than
 one basin, and BFGS from ``K_lin`` can stop short of the lowest minimum (on
-``dmc-cartpole`` it did).  ``K*`` is therefore the *best known* optimum:
+``dmc-cartpole-wall`` it did).  ``K*`` is therefore the *best known* optimum:
 :func:`multistart` runs BFGS from ``K_lin`` and from scaled copies ``s K_lin`` and keeps
 the lowest; :func:`best_known` then restarts BFGS from any gain the search found that
 beats it by more than ``rtol`` (a safety net, reported in ``Optimum.start``).
