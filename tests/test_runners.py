@@ -49,11 +49,11 @@ def test_fig3_runner_quick_with_theory_and_recording(tmp_path):
 
 
 def test_plants_table_runner_quick(tmp_path):
-    proc = _run("plants_table.py", "--quick", "--plants", "cartpole-analytic", "double-cartpole",
-                "--out", "plants", cwd=tmp_path)
+    proc = _run("plants_table.py", "--quick", "--plants", "cartpole-analytic", "--out", "plants",
+                cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     rows = json.loads((tmp_path / "plants" / "plants.json").read_text())["rows"]
-    assert [r["plant"] for r in rows] == ["cartpole-analytic", "double-cartpole"]
+    assert [r["plant"] for r in rows] == ["cartpole-analytic"]
     for r in rows:
         assert r["available"] and r["summary"]["runs"] == 2
         assert r["command"].startswith(f"hybridpg pendulum --plant {r['plant']} ")

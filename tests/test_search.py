@@ -144,12 +144,22 @@ def test_best_known_restarts_bfgs_from_a_better_gain_and_keeps_the_lower():
 def test_multistart_keeps_the_lowest_minimum_over_scaled_starts():
     from hybridpg_mj.search.reference import multistart
 
-    def cost(K):  # the double well above; no finite cost beyond |a| > 3
+    def smooth(K):  # the double well above; no finite cost beyond |a| > 3
         a, b = K[:, 0, 0], K[:, 0, 1]
         c = (a * a - 1) ** 2 + 0.25 * (a + 1) ** 2 / (1 + a * a) + b * b
         return np.where(np.abs(a) > 3, np.inf, c)
 
+    def kinked(K):  # a lopsided kink at a = 1 (value 0.5), a smooth minimum at a = -1 (0)
+        a, b = K[:, 0, 0], K[:, 0, 1]
+        v = np.where(a > 1, 1.5 * (a - 1), 0.5 * (1 - a)) + 0.5
+        return np.minimum(v, (a + 1) ** 2) + b * b
+
     K0 = np.array([[1.2, 0.3]])
-    assert multistart(cost, K0, (1.0,)).K[0, 0] > 0
-    both = multistart(cost, K0, (1.0, 3.0, -0.8))  # 3.0: infinite, skipped
+    local = multistart(smooth, K0, (1.0, 3.0, -0.8))  # BFGS converged: no other start
+    assert local.K[0, 0] > 0 and local.converged and local.start == "K_lin"
+    both = multistart(smooth, K0, (1.0, 3.0, -0.8), always=True)  # 3.0: infinite, skipped
     assert both.K[0, 0] < 0 and both.start == "-0.8 K_lin"
+    first = multistart(kinked, K0, (1.0,))
+    assert not first.converged and first.K[0, 0] > 0  # stuck at the kink
+    scouted = multistart(kinked, K0, (1.0, -0.8))
+    assert scouted.start == "-0.8 K_lin" and scouted.cost < 1e-6

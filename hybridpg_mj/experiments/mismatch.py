@@ -93,6 +93,8 @@ class MismatchConfig:
     """How a gain is judged."""
     k_star_scales: tuple[float, ...] = (1.0, 0.5, 0.7, 1.4, 2.0)
     """K* is the lowest BFGS minimum from ``s · K_lin`` over these ``s`` (as in pendulum)."""
+    k_star_always: bool = False
+    """Try every start even when BFGS from the first converged (as in pendulum)."""
 
     def validate(self) -> None:
         from hybridpg_mj.experiments.pendulum import PendulumConfig
@@ -192,7 +194,8 @@ def run_mismatch(config: MismatchConfig,
     c_fd = float(verdict(k_fd[None])[0][0])
     if not np.isfinite(c_fd):
         raise InputError(f"K_lin does not stabilise the plant from x0 = {list(tk.x0)}")
-    optimum = multistart(lambda K: verdict(K)[0], k_fd, config.k_star_scales)
+    optimum = multistart(lambda K: verdict(K)[0], k_fd, config.k_star_scales,
+                         always=config.k_star_always)
 
     def nominal_gain(parameter: str, factor: float) -> np.ndarray | None:
         err = ModelError(**{parameter: factor})

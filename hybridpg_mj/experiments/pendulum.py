@@ -23,7 +23,8 @@ true plant's linearisation there.
 
 ``run_pendulum`` is pure (it reports progress through a callback); ``write_pendulum``
 writes the results directory.  ``K*`` is the best known optimum of the exact cost: BFGS
-from ``s · K_lin`` for ``config.k_star_scales``, then from the best final gain of the runs
+from ``K_lin`` (and, where it stops short, from ``s · K_lin`` for ``config.k_star_scales``),
+then from the best final gain of the runs
 if that is lower (:mod:`hybridpg_mj.search.reference`).
 """
 
@@ -215,8 +216,11 @@ class PendulumConfig:
     """How a gain is judged; ``C(K)`` is the sum over ``verdict.horizon_s``."""
     k_star_scales: tuple[float, ...] = (1.0, 0.5, 0.7, 1.4, 2.0)
     """K* is the lowest BFGS minimum from ``s · K_lin`` over these ``s`` (the true
-    plant's K_lin; starts with an infinite cost are skipped), then from the best final
+    plant's K_lin; starts with an infinite cost are skipped; the starts after the first
+    only if BFGS from it stopped short, or ``k_star_always``), then from the best final
     gain of the runs if that is lower (``summary.k_star_start`` says which)."""
+    k_star_always: bool = False
+    """Try every start of ``k_star_scales`` even when BFGS from the first converged."""
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
@@ -465,7 +469,7 @@ def run_pendulum(
         raise InputError(f"K_lin does not stabilise {name} from x0 = {list(tk.x0)} "
                          f"(set task.x0 closer to the equilibrium)")
     optimum = multistart(exact, k_lin if config.linear_model == "fd" else k_fd,
-                         config.k_star_scales)
+                         config.k_star_scales, always=config.k_star_always)
     t_ref = time.perf_counter()
 
     init_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(0,)))
@@ -619,6 +623,7 @@ def provenance_record(res: PendulumResult) -> dict:
         "k_star_optimizer": {"iterations": res.optimum.iterations,
                              "grad_norm": res.optimum.grad_norm,
                              "message": res.optimum.message,
+                             "converged": res.optimum.converged,
                              "start": res.optimum.start},
         "versions": versions(),
     }

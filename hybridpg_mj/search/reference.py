@@ -6,9 +6,10 @@ rollouts, started from ``K_lin``.  Deterministic: the same cost gives the same `
 Where an actuator saturates or a joint hits its limit the cost has kinks and more than
 one basin, and BFGS from ``K_lin`` can stop short of the lowest minimum (on
 ``dmc-cartpole-wall`` it did).  ``K*`` is therefore the *best known* optimum:
-:func:`multistart` runs BFGS from ``K_lin`` and from scaled copies ``s K_lin`` and keeps
-the lowest; :func:`best_known` then restarts BFGS from any gain the search found that
-beats it by more than ``rtol`` (a safety net, reported in ``Optimum.start``).
+:func:`multistart` runs BFGS from ``K_lin`` and, where that stops short (or always, if
+asked), from scaled copies ``s K_lin``, and keeps the lowest; :func:`best_known` then
+restarts BFGS from any gain the search found that beats it by more than ``rtol`` (a
+safety net, reported in ``Optimum.start``).
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ class Optimum:
     grad_norm: float
     iterations: int
     message: str
+    converged: bool = True
+    """BFGS reported success (``False``: it stopped short, e.g. "precision loss" on a
+    kinked cost)."""
     start: str = "K_lin"
     """Where BFGS started: ``"K_lin"``, ``"0.5 K_lin"`` (:func:`multistart`) or a search's
     gain (:func:`best_known`)."""
@@ -55,23 +59,33 @@ def reference_optimum(
     res = scipy.optimize.minimize(f, K0.ravel(), jac=g, method="BFGS", options={"gtol": gtol})
     return Optimum(K=res.x.reshape(shape), cost=float(res.fun),
                    grad_norm=float(np.linalg.norm(g(res.x))), iterations=int(res.nit),
-                   message=str(res.message))
+                   message=str(res.message), converged=bool(res.success))
 
 
 def multistart(
-    cost: Callable[[np.ndarray], np.ndarray], K0: np.ndarray, scales: tuple[float, ...]
+    cost: Callable[[np.ndarray], np.ndarray], K0: np.ndarray, scales: tuple[float, ...],
+    always: bool = False, scout_gtol: float = 1e-2,
 ) -> Optimum:
-    """The lowest of BFGS from ``s · K0`` for each ``s`` in ``scales`` whose cost is finite
-    (``1`` first; ties keep the earlier start)."""
+    """The lowest minimum of BFGS from ``s · K0`` over ``scales`` (starts with an infinite
+    cost skipped).  The first start runs to full precision; the others only if it did not
+    converge (a kinked cost, where more basins appeared) or ``always``.  They are scouted
+    with the looser ``scout_gtol`` and only a scout that ends lower is polished (a tie, to
+    1e-9, keeps the earlier start)."""
     best: Optimum | None = None
     for s in scales:
+        if best is not None and best.converged and not always:
+            break
         start = s * K0
         if not np.isfinite(cost(start[None])[0]):
             continue
-        o = reference_optimum(cost, start)
-        o = Optimum(o.K, o.cost, o.grad_norm, o.iterations, o.message,
-                    start="K_lin" if s == 1 else f"{s:g} K_lin")
-        if best is None or o.cost < (1 - 1e-9) * best.cost:  # rounding keeps the earlier
+        label = "K_lin" if s == 1 else f"{s:g} K_lin"
+        o = reference_optimum(cost, start, gtol=1e-4 if best is None else scout_gtol)
+        if best is not None:
+            if not o.cost < (1 - 1e-9) * best.cost:
+                continue
+            o = reference_optimum(cost, o.K)
+        o = Optimum(o.K, o.cost, o.grad_norm, o.iterations, o.message, o.converged, label)
+        if best is None or o.cost < (1 - 1e-9) * best.cost:
             best = o
     if best is None:
         raise ValueError("no start s K0 has a finite cost")
@@ -90,5 +104,5 @@ def best_known(
     i = int(np.argmin(c))
     again = reference_optimum(cost, candidates[i])
     again = Optimum(again.K, again.cost, again.grad_norm, again.iterations, again.message,
-                    start=f"{what} {i}")
+                    again.converged, start=f"{what} {i}")
     return again if again.cost < optimum.cost else optimum
