@@ -88,18 +88,43 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return key.strip().split("."), value
 
 
-def overrides_to_dict(items: Iterable[str]) -> dict:
-    """Nested dict of dotted ``KEY=VALUE`` overrides (later ones win)."""
+def flatten(data: Mapping, prefix: str = "") -> dict:
+    """``{"search": {"M": 8}, "runs": 4}`` -> ``{"search.M": 8, "runs": 4}`` (dotted keys
+    kept as they are)."""
     out: dict = {}
-    for text in items:
-        path, value = parse_override(text)
+    for key, value in data.items():
+        full = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f"{full}."))
+        else:
+            out[full] = value
+    return out
+
+
+def nest(flat: Mapping[str, Any], what: str = "") -> dict:
+    """``{"search.M": 8}`` -> ``{"search": {"M": 8}}``; later keys win; a key set both as a
+    value and as a table is an :class:`InputError` (prefixed by ``what``)."""
+    out: dict = {}
+    for key, value in flat.items():
         node = out
-        for part in path[:-1]:
+        *head, last = key.split(".")
+        for part in head:
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
-                raise InputError(f"--set {text!r}: {part} is set as a value and a table")
-        node[path[-1]] = value
+                raise InputError(f"{what}{key}: {part} is set both as a value and as a table")
+        if isinstance(node.get(last), dict) and not isinstance(value, Mapping):
+            raise InputError(f"{what}{key} is set both as a value and as a table")
+        node[last] = value
     return out
+
+
+def overrides_to_dict(items: Iterable[str]) -> dict:
+    """Nested dict of dotted ``KEY=VALUE`` overrides (later ones win)."""
+    flat: dict = {}
+    for text in items:
+        path, value = parse_override(text)
+        flat[".".join(path)] = value
+    return nest(flat, "--set ")
 
 
 def load_file(path: Path) -> dict:
@@ -118,3 +143,42 @@ def load_file(path: Path) -> dict:
     except (ValueError, TypeError) as err:
         raise InputError(f"--config {path}: not valid {path.suffix[1:] or 'JSON'}: "
                          f"{str(err).splitlines()[0]}") from None
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring under each field of dataclass ``cls`` (first paragraph, one line):
+    the help text of the command line's flags comes from here."""
+    import ast
+    import inspect
+    import textwrap
+
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__[:-1]):
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError, SyntaxError):
+            continue
+        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+        for node, nxt in zip(body, body[1:], strict=False):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)):
+                text = nxt.value.value.strip().split("\n\n")[0]
+                docs[node.target.id] = " ".join(text.split())
+    return docs
+
+
+def field_of(cls: type, key: str) -> tuple[type, Any, str]:
+    """``(type, owner dataclass, field name)`` of the dotted ``key`` of dataclass ``cls``."""
+    owner, *_ = (cls,)
+    parts = key.split(".")
+    for part in parts[:-1]:
+        owner = typing.get_type_hints(owner)[part]
+    return typing.get_type_hints(owner)[parts[-1]], owner, parts[-1]
+
+
+def value_at(config: Any, key: str) -> Any:
+    """The value of the dotted ``key`` in a config dataclass instance."""
+    for part in key.split("."):
+        config = getattr(config, part)
+    return config

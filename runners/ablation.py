@@ -35,8 +35,7 @@ import numpy as np
 
 from hybridpg_mj.experiments import pendulum as pend
 from hybridpg_mj.experiments import synthetic as syn
-from hybridpg_mj.experiments.common import METHODS
-from hybridpg_mj.experiments.results import quantile
+from hybridpg_mj.experiments.common import METHODS, quantile
 from hybridpg_mj.jsonio import write_json
 from hybridpg_mj.search import SearchConfig
 

@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     status = hybridpg(["sweep", str(args.sweep), "--out", str(args.out), "--resume", *rest])
     if status != 0:
         return status
-    from hybridpg_mj.experiments.sweep_report import sensitivity_maps
+    from hybridpg_mj.report.sweep import sensitivity_maps
 
     for path in sensitivity_maps(args.out, args.figures or args.out / "figures"):
         print(path)

@@ -26,7 +26,7 @@ from hybridpg_mj.experiments.landscape import (
     local_minima,
     state_at,
 )
-from hybridpg_mj.experiments.landscape_report import write_landscape
+from hybridpg_mj.report.landscape import write_landscape
 from hybridpg_mj.rollout import evaluate
 
 EX1 = Example1Config(n_grid=4601, T=400, n_starts=6, max_iters=800)

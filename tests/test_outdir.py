@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from hybridpg_mj.cli import main
-from hybridpg_mj.experiments import results
-from hybridpg_mj.experiments.results import (
+from hybridpg_mj.files import outdir as results
+from hybridpg_mj.files.outdir import (
     MARKER,
     ResultsDir,
     check_out_dir,
@@ -57,7 +57,7 @@ def test_second_run_into_a_locked_out_is_refused_at_start(tmp_path):
     out = tmp_path / "res"
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\n"
-         "from hybridpg_mj.experiments.results import check_out_dir\n"
+         "from hybridpg_mj.files.outdir import check_out_dir\n"
          f"check_out_dir({str(out)!r}, False)\nprint('locked', flush=True)\ntime.sleep(60)"],
         stdout=subprocess.PIPE, text=True)
     try:

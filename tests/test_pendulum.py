@@ -8,7 +8,7 @@ import pytest
 
 from hybridpg_mj.cli import main
 from hybridpg_mj.experiments import pendulum as pend
-from hybridpg_mj.experiments.results import load_jsonl
+from hybridpg_mj.files.outdir import load_jsonl
 
 SUMMARY_KEYS = {"plant", "preset", "runs", "seed", "c_lin", "c_star", "k_lin", "k_star",
                 "methods"}
@@ -123,7 +123,7 @@ def test_interrupted_run_leaves_no_directory(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr("hybridpg_mj.experiments.figures.improvement_histogram", boom)
+    monkeypatch.setattr("hybridpg_mj.report.figures.improvement_histogram", boom)
     out = tmp_path / "res"
     with pytest.raises(RuntimeError):
         main(["pendulum", "--plant", "cartpole-analytic", "--runs", "1", "--iterations", "1",

@@ -136,7 +136,7 @@ def test_bad_mjcf_is_an_input_error(tmp_path):
 def test_state_layout_and_step_agree_with_dm_control(cartpole, rng):
     """dm_control's named indexing is an independent reference for 'joints by name':
     writing x through physics.named and stepping gives our plant's step exactly."""
-    from dm_control import mujoco as dm_mujoco
+    dm_mujoco = pytest.importorskip("dm_control.mujoco")
 
     physics = dm_mujoco.Physics.from_xml_path(str(model_path("cartpole.xml")))
     X = rng.uniform(-1, 1, (5, 4))

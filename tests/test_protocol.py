@@ -131,7 +131,7 @@ def test_card_settings_adapt_the_preset_and_the_user_still_wins(tuned_card, caps
 
 
 def test_card_settings_reach_sweep_units(tuned_card, tmp_path):
-    from hybridpg_mj.experiments.sweep import load_plan
+    from hybridpg_mj.jobs.sweep import load_plan
 
     plan = tmp_path / "s.toml"
     plan.write_text('[[experiment]]\nkind = "pendulum"\nruns = 2\n'

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from hybridpg_mj.experiments.results import load_jsonl
+from hybridpg_mj.files.outdir import load_jsonl
 from hybridpg_mj.record import read_properties
 from hybridpg_mj.record.common import PALETTE
 
@@ -215,8 +215,9 @@ def test_connect_to_nothing_is_an_error(tmp_path):
 def test_flags():
     import argparse
 
-    from hybridpg_mj.record import add_rerun_flags, sinks_from_args
-    from hybridpg_mj.record.sinks import DEFAULT_CONNECT
+    from hybridpg_mj.cli.flags import add_rerun_flags
+    from hybridpg_mj.record import sinks_from_args
+    from hybridpg_mj.record.addresses import DEFAULT_CONNECT
 
     p = argparse.ArgumentParser()
     add_rerun_flags(p)

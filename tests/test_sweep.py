@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from hybridpg_mj.__main__ import main
-from hybridpg_mj.experiments import sweep
+from hybridpg_mj.jobs import sweep
 
 ISSUE_EXAMPLE = """\
 [[experiment]]
@@ -219,12 +219,14 @@ def test_ray_gives_the_local_summary(tiny, tmp_path, local_ray):
 def test_a_pendulum_unit_does_not_depend_on_rollout_threads():
     """The pendulum's MuJoCo rollouts are threaded: a unit's summary is the same on 1 and 2
     threads (so on any worker count)."""
-    doc = {"experiment": "pendulum", **sweep.to_dict(
-        sweep.from_dict(__import__("hybridpg_mj.experiments.pendulum", fromlist=["_"])
-                        .PendulumConfig, {"plant": "cartpole", "runs": 2,
-                                          "search": {"M": 3}}))}
-    one = sweep.execute_unit("pendulum", doc, 1)
-    two = sweep.execute_unit("pendulum", doc, 2)
+    from hybridpg_mj.config import from_dict, to_dict
+    from hybridpg_mj.experiments.pendulum import PendulumConfig
+    from hybridpg_mj.jobs.units import execute_unit
+
+    doc = {"experiment": "pendulum", **to_dict(from_dict(
+        PendulumConfig, {"plant": "cartpole", "runs": 2, "search": {"M": 3}}))}
+    one = execute_unit("pendulum", doc, 1)
+    two = execute_unit("pendulum", doc, 2)
     assert one["error"] is None and one["timing"]["threads"] == 1
     assert two["timing"]["threads"] == 2
     assert json.dumps(one["summary"]) == json.dumps(two["summary"])

@@ -159,7 +159,7 @@ def test_improvement_conventions():
 
 
 def test_write_figures(quick, tmp_path):
-    from hybridpg_mj.experiments.synthetic_report import write_figures
+    from hybridpg_mj.report.synthetic import write_figures
 
     _, res = quick
     paths = write_figures(syn.summary(res), tmp_path)

@@ -7,8 +7,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from hybridpg_mj.experiments.results import ResultsDir, quantile
-from hybridpg_mj.experiments.tables import read_parquet, to_table, write_parquet
+from hybridpg_mj.experiments.common import quantile
+from hybridpg_mj.files.outdir import ResultsDir
+from hybridpg_mj.files.tables import read_parquet, to_table, write_parquet
 
 pd = pytest.importorskip("pandas")
 

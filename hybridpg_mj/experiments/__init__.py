@@ -1,12 +1,42 @@
-"""Experiments: the paper's figures as configurations, runs and result files."""
+"""Experiments: the paper's figures as configs, pure runs and summaries (compute only).
+
+Each experiment module ends with ``SPEC = Experiment(...)``
+(:class:`~hybridpg_mj.experiments.protocol.Experiment`).  The registry below names them by
+``"module:SPEC"`` strings, as Gymnasium's ``entry_point``: listing the experiments imports
+nothing, and :func:`load` imports one when it is used.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from hybridpg_mj.errors import InputError
+
+EXPERIMENTS: dict[str, str] = {
+    "pendulum": "hybridpg_mj.experiments.pendulum:SPEC",
+    "synthetic": "hybridpg_mj.experiments.synthetic:SPEC",
+    "mismatch": "hybridpg_mj.experiments.mismatch:SPEC",
+    "landscape": "hybridpg_mj.experiments.landscape:SPEC",
+}
+"""Experiment name -> ``"module:attribute"`` of its :class:`Experiment`."""
+
+HELP: dict[str, str] = {
+    "pendulum": "Figure 4: hybrid vs model-free on a pendulum plant",
+    "synthetic": "Figure 3: hybrid vs model-free over the scale of f",
+    "mismatch": "hybrid warm starts from wrong or identified models",
+    "landscape": "Figures 1, 2, 5: cost landscapes of Examples 1-2",
+}
+"""One line per experiment, for listings that must not import it (``hybridpg --help``)."""
 
 
-def cli_commands() -> list:
-    """``register(subparsers)`` functions of the experiment subcommands."""
-    from hybridpg_mj.experiments import commands, sweep
+def load(name: str):
+    """The :class:`Experiment` registered as ``name`` (imports its module)."""
+    if name not in EXPERIMENTS:
+        raise InputError(f"unknown experiment {name!r}; choose one of {', '.join(EXPERIMENTS)}")
+    return load_entry_point(EXPERIMENTS[name])
 
-    return [lambda sub: commands.register(sub, "pendulum"),
-            lambda sub: commands.register(sub, "synthetic"),
-            lambda sub: commands.register(sub, "mismatch"),
-            lambda sub: commands.register(sub, "landscape"),
-            sweep.register_sweep, commands.register_plot]
+
+def load_entry_point(entry_point: str):
+    """The object an ``"module:attribute"`` string names (a companion's SPEC)."""
+    module, _, attr = entry_point.partition(":")
+    return getattr(importlib.import_module(module), attr)

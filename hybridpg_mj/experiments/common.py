@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hybridpg_mj.errors import InputError
+
 METHODS = ("hybrid", "model_free")
 """The two methods of every experiment: ``K_0 = K_lin`` and a model-free start."""
 
@@ -41,38 +43,6 @@ def timing_record(wall_time: dict, samples: np.ndarray, eval_samples: np.ndarray
             "search_env_steps_per_s": steps / max(wall_time["search_s"], 1e-9)}
 
 
-CURVE_KEYS = ("cost_curve", "K_curve", "grad_norm_curve", "outcome_curve", "rho_curve")
-"""Per-iteration fields of a run record: in ``runs.jsonl``, not in ``runs.parquet``."""
-
-
-def run_rows(records: list[dict]) -> list[dict]:
-    """``runs.parquet`` rows: the run records without their per-iteration curves."""
-    return [{k: v for k, v in r.items() if k not in CURVE_KEYS} for r in records]
-
-
-def iteration_rows(methods: list[str], search, extra: dict[str, np.ndarray] | None = None
-                   ) -> list[dict]:
-    """``iterations.parquet`` rows, one per run × iteration: ``method``, ``run``, ``m``, the
-    gain entries ``K_i_j``, ``cost``, ``grad_norm``, ``samples``, ``outcome``, ``rho``, and
-    any ``extra`` per-run columns ``(runs,)``."""
-    runs, M1, p, n = search.K.shape
-    rows = []
-    for r in range(runs):
-        for m in range(M1):
-            row = {"method": methods[r], "run": r, "m": m}
-            if extra:
-                row.update({k: v[r] for k, v in extra.items()})
-            row.update({f"K_{i}_{j}": float(search.K[r, m, i, j])
-                        for i in range(p) for j in range(n)})
-            row.update({"cost": float(search.cost[r, m]),
-                        "grad_norm": float(search.grad_norm[r, m]),
-                        "samples": int(search.samples[r, m]),
-                        "outcome": str(search.outcome[r, m]),
-                        "rho": float(search.rho[r, m])})
-            rows.append(row)
-    return rows
-
-
 MEMORY_LIMIT = 8 * 2**30
 """Refuse configs whose histories would need more than this (a third of this machine)."""
 
@@ -90,17 +60,21 @@ def check_memory(what: str, runs: int, iterations: int, d: int) -> None:
                          f"{MEMORY_LIMIT / 2**30:.0f} GiB); use fewer runs or iterations")
 
 
-def write_run_files(d, *, config: dict, provenance: dict, records: list[dict],
-                    iterations: list[dict], summary: dict, timing: dict) -> None:
-    """The files every search experiment writes into the open results directory ``d``:
-    ``config.json``, ``provenance.json``, ``runs.jsonl``, ``runs.parquet``,
-    ``iterations.parquet``, ``summary.json``, ``timing.json``."""
-    from hybridpg_mj.experiments.tables import write_parquet
+def check_run_settings(runs: int, seed: int, search) -> None:
+    """The settings every experiment shares: ``runs >= 1``, ``seed >= 0``, a valid search."""
+    if runs < 1:
+        raise InputError(f"runs must be >= 1, got {runs}")
+    if seed < 0:
+        raise InputError(f"seed must be >= 0, got {seed}")
+    try:
+        search.validate()
+    except ValueError as err:
+        raise InputError(str(err)) from None
 
-    d.json("config.json", config)
-    d.json("provenance.json", provenance)
-    d.jsonl("runs.jsonl", records)
-    write_parquet(d.file("runs.parquet"), run_rows(records))
-    write_parquet(d.file("iterations.parquet"), iterations)
-    d.json("summary.json", summary)
-    d.json("timing.json", timing)
+
+def quantile(values: np.ndarray, q: float) -> float:
+    """Quantile without interpolation (a value of some run; ``±inf`` values allowed)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return float("nan")
+    return float(np.quantile(values, q, method="inverted_cdf"))

@@ -40,6 +40,7 @@ from hybridpg_mj.experiments.example2 import (  # noqa: F401  (re-exported)
     finite_components,
     state_at,
 )
+from hybridpg_mj.experiments.protocol import Experiment, Shortcut
 from hybridpg_mj.plants.examples import (  # noqa: F401  (re-exported for the tests)
     EXAMPLE2_GAINS,
     EXAMPLE2_POINTS,
@@ -131,3 +132,13 @@ def details(res: LandscapeResult) -> dict:
     return {"config": dataclasses.asdict(r.config),
             "n_enclosed_components": r.n_enclosed_components,
             "n_components_lower_bound": r.n_components_lower_bound, **res.extra}
+
+
+SPEC = Experiment(
+    name="landscape", help="Figures 1, 2, 5: cost landscapes of Examples 1-2",
+    config_type=LandscapeConfig, presets={"default": LandscapeConfig}, run=run_landscape,
+    summarise=summary, out_name=lambda c: f"landscape-example{int(c.example)}",
+    iterations=lambda c: 0,
+    shortcuts=(Shortcut("--example", "example", "Example 1 or 2", choices=lambda: [1, 2]),
+               Shortcut("--quick", "quick", "coarse grids (for tests)", switch=True)),
+    recordable=True)

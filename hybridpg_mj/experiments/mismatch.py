@@ -33,19 +33,27 @@ from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import identify_least_squares, linearize, lqr
 from hybridpg_mj.control.lqr import LQRError
 from hybridpg_mj.errors import InputError
-from hybridpg_mj.experiments.common import check_memory, timing_record, versions
+from hybridpg_mj.experiments.common import (
+    check_memory,
+    check_run_settings,
+    quantile,
+)
 from hybridpg_mj.experiments.pendulum import (
+    PLANT_SHORTCUTS,
     PRESETS,
     SysIdConfig,
     TaskConfig,
     build_plant,
     default_search,
+    plant_name,
+    plant_notices,
+    plant_settings,
     remainder_generator,
     resolve_task,
     run_generator,
     sample_box_gains,
 )
-from hybridpg_mj.experiments.results import check_run_settings, quantile
+from hybridpg_mj.experiments.protocol import SEARCH_SHORTCUTS, Experiment, identifier
 from hybridpg_mj.plants import ModelError
 from hybridpg_mj.plants.model_error import FACTORS
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
@@ -320,41 +328,9 @@ def config_record(res: MismatchResult) -> dict:
     return {"experiment": "mismatch", **to_dict(res.config)}
 
 
-def report(res: MismatchResult, d) -> dict:
-    """Write ``config.json``, ``summary.json``, ``provenance.json``, ``timing.json``."""
-    s = summary(res)
-    d.json("config.json", config_record(res))
-    d.json("summary.json", s)
-    d.json("provenance.json", {"experiment": "mismatch", "plant_description": res.plant,
-                               "versions": versions()})
-    d.json("timing.json", timing_record(res.wall_time, res.search.samples[:, -1],
-                                        res.search.eval_samples))
-    return s
-
-
-def _fmt(v, pct: bool = False) -> str:
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return "—"
-    return f"{100 * v:.2f} %" if pct else f"{v:,.0f}"
-
-
-def table(s: dict, out) -> str:
-    """The printed table."""
-    lines = [f"mismatch on {s['plant']}: C(K_lin fd) = {s['c_lin_fd']:.3f}, "
-             f"C(K*) = {s['c_star']:.3f}",
-             "| linear model | K_lin | stabilised | gap to K* (median) | samples (median) |",
-             "|---|---|---|---|---|"]
-    for p in s["points"]:
-        name = (f"lstsq, {int(p['value'])} samples" if p["kind"] == "lstsq" else
-                "fd (exact)" if p["parameter"] is None else f"{p['parameter']} x {p['value']:g}")
-        h = p["hybrid"]
-        lines.append(f"| {name} | {p['k_lin_outcome']} | {100 * h['stabilised_rate']:.0f} % | "
-                     f"{_fmt(h['gap_to_k_star_median'], True)} | {_fmt(h['samples_median'])} |")
-    mf = s["model_free"]
-    lines.append(f"| model-free (box) | — | {100 * mf['stabilised_rate']:.0f} % | "
-                 f"{_fmt(mf['gap_to_k_star_median'], True)} | {_fmt(mf['samples_median'])} |")
-    for par, lim in s["k_lin_limits"].items():
-        lines.append(f"K_lin stops stabilising at {par} x {lim['below']} (below) and x "
-                     f"{lim['above']} (above)")
-    lines.append(f"results: {out}/")
-    return "\n".join(lines)
+SPEC = Experiment(
+    name="mismatch", help="hybrid warm starts from wrong or identified models",
+    config_type=MismatchConfig, presets=CONFIG_PRESETS, run=run_mismatch, summarise=summary,
+    out_name=lambda c: f"mismatch-{plant_name(c)}-{identifier(c.preset, 'preset')}",
+    iterations=iterations, shortcuts=(*PLANT_SHORTCUTS, *SEARCH_SHORTCUTS),
+    plant_settings=plant_settings, notices=plant_notices)

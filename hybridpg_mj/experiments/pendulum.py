@@ -33,9 +33,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -45,7 +47,9 @@ from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     METHODS,
     check_memory,
+    check_run_settings,
     improvement,
+    quantile,
     timing_record,
     versions,
 )
@@ -56,7 +60,13 @@ from hybridpg_mj.experiments.outcomes import (
     hybrid_better_fraction,
     outcome_counts,
 )
-from hybridpg_mj.experiments.results import check_run_settings, quantile
+from hybridpg_mj.experiments.protocol import (
+    MAX_THREADS,
+    SEARCH_SHORTCUTS,
+    Experiment,
+    Shortcut,
+    identifier,
+)
 from hybridpg_mj.plants import ModelError, Plant, TaskCard, task, user_card
 from hybridpg_mj.plants.tasks import default_x0, relative_box, sign_box
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
@@ -251,8 +261,8 @@ class PendulumConfig:
                 math.isfinite(s) and s > 0 for s in self.k_star_scales):
             raise InputError(f"k_star_scales must be finite and > 0 (and not empty), got "
                              f"{list(self.k_star_scales)}")
-        if self.threads is not None and not 1 <= self.threads <= 256:
-            raise InputError(f"threads must be in [1, 256], got {self.threads}")
+        if self.threads is not None and not 1 <= self.threads <= MAX_THREADS:
+            raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
         n = len(self.task.x0) if self.task.x0 is not None else 6
         check_memory("pendulum", 2 * self.runs, self.search.M, n * len(self.task.r or (1,)))
 
@@ -358,6 +368,8 @@ class PendulumResult:
     init_draws: int
     methods: list[str]
     search: SearchResult
+    windows: FixedWindows
+    """The fixed-window rule on every run's final gain (the sensitivity table)."""
     wall_time: dict
     k_fd: np.ndarray | None = None
     """The LQR gain of the true plant's linearisation (= ``k_lin`` for ``fd``)."""
@@ -487,10 +499,11 @@ def run_pendulum(
         offset = np.where(np.arange(2 * runs) < runs, id_samples, 0)
         result = dataclasses.replace(result, samples=result.samples + offset[:, None])
     t_end = time.perf_counter()
+    windows = final_windows(plant, config, tk, result.K[:, -1])
     return PendulumResult(
         config=config, plant=plant.describe(), task=tk, A=A, B=B, k_lin=k_lin, c_lin=c_lin,
         model=model, optimum=optimum, init_accepted=accepted, init_draws=draws,
-        methods=[METHODS[0]] * runs + [METHODS[1]] * runs, search=result,
+        methods=[METHODS[0]] * runs + [METHODS[1]] * runs, search=result, windows=windows,
         wall_time={"reference_s": t_ref - t_start, "init_s": t_init - t_ref,
                    "search_s": t_end - t_init, "total_s": t_end - t_start},
         k_fd=k_fd, id_samples=id_samples,
@@ -553,7 +566,7 @@ def summary(res: PendulumResult) -> dict:
     s98 = samples_to_fraction(res)
     methods = {}
     labels = np.array(res.methods)
-    fw = final_windows(res)
+    fw = res.windows
     for method in METHODS:
         sel = labels == method
         methods[method] = {
@@ -594,15 +607,13 @@ def summary(res: PendulumResult) -> dict:
     }
 
 
-def final_windows(res: PendulumResult) -> FixedWindows:
-    """The fixed-window rule's numbers for every run's final gain (sensitivity table)."""
-    cfg = res.config
-    plant = build_plant(cfg)
-    K = res.search.K[:, -1]
-    K = np.where(np.isfinite(K), K, 0.0)  # a non-finite gain is a failed run anyway
-    fw = fixed_windows(plant, K, res.task.x0, res.task.Q, res.task.R, WINDOWS_S,
-                       bound=cfg.verdict.bound, threads=cfg.threads)
-    bad = ~np.all(np.isfinite(res.search.K[:, -1]), axis=(1, 2))
+def final_windows(plant: Plant, config: PendulumConfig, tk: Task,
+                  K_final: np.ndarray) -> FixedWindows:
+    """The fixed-window rule's numbers for every run's final gain ``(runs, p, n)``."""
+    K = np.where(np.isfinite(K_final), K_final, 0.0)  # a non-finite gain is a failed run anyway
+    fw = fixed_windows(plant, K, tk.x0, tk.Q, tk.R, WINDOWS_S, bound=config.verdict.bound,
+                       threads=config.threads)
+    bad = ~np.all(np.isfinite(K_final), axis=(1, 2))
     return FixedWindows(fw.horizons_s, np.where(bad, np.inf, fw.cost),
                         np.where(bad[:, None], np.inf, fw.ratio))
 
@@ -632,3 +643,52 @@ def provenance_record(res: PendulumResult) -> dict:
 def timing(res: PendulumResult) -> dict:
     """``timing.json``: wall-clock times and env-steps/s of the search (machine dependent)."""
     return timing_record(res.wall_time, res.search.samples[:, -1], res.search.eval_samples)
+
+
+# ----------------------------------------------------------------------------- the spec
+
+
+def _plants() -> list[str]:
+    from hybridpg_mj.plants import PLANTS
+
+    return list(PLANTS)
+
+
+def _integrators() -> list[str]:
+    from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
+
+    return list(INTEGRATORS)
+
+
+PLANT_SHORTCUTS = (
+    Shortcut("--plant", "plant", "registered plant (hybridpg plants)", choices=_plants),
+    Shortcut("--model", "model", "a user MJCF file (overrides --plant)", file=True),
+    Shortcut("--integrator", "integrator", "integrator used instead of RK4 (default: Euler)",
+             choices=_integrators),
+)
+"""The plant flags of every experiment on a plant."""
+LINEAR_MODEL = Shortcut("--linear-model", "linear_model",
+                        "(A, B) for K_lin: finite differences, least squares, or a wrong "
+                        "(nominal) model", choices=lambda: list(LINEAR_MODELS))
+
+
+def plant_name(config) -> str:
+    """The plant part of a default output name: the registered plant, or the user MJCF
+    file's stem made a plain name."""
+    if config.model:
+        return re.sub(r"[^A-Za-z0-9_.+-]", "_", Path(config.model).stem).lstrip(".") or "model"
+    return identifier(config.plant, "plant")
+
+
+def plant_notices(config) -> list[str]:
+    """What the user should know about the plant before the run (integrator switched)."""
+    return list(build_plant(config).notices)
+
+
+SPEC = Experiment(
+    name="pendulum", help="Figure 4: hybrid vs model-free on a pendulum plant",
+    config_type=PendulumConfig, presets=CONFIG_PRESETS, run=run_pendulum, summarise=summary,
+    out_name=lambda c: f"pendulum-{plant_name(c)}-{identifier(c.preset, 'preset')}",
+    iterations=lambda c: c.search.M,
+    shortcuts=(*PLANT_SHORTCUTS, LINEAR_MODEL, *SEARCH_SHORTCUTS),
+    plant_settings=plant_settings, notices=plant_notices, recordable=True)

@@ -1,41 +1,54 @@
-"""One shape for every experiment: config -> run -> report.
+"""One shape for every experiment: a config, a pure ``run``, a pure ``summarise``.
 
-An :class:`Experiment` is a frozen ``Config`` dataclass with presets, a pure
-``run(config, progress) -> Result`` and a ``report(result, results_dir) -> summary`` that
-writes the files.  :func:`resolve_config` turns the command line (``--preset``,
-``--config FILE``, shortcut flags, ``--set KEY=VALUE``) into a validated config; the CLI
-(``experiments/commands.py``) does the rest the same way for every experiment.
+An :class:`Experiment` is what one experiment module declares at its end as ``SPEC``: its
+frozen ``Config`` dataclass with presets, ``run(config, progress) -> Result`` (compute only:
+no print, no files) and ``summarise(result) -> dict`` (the ``summary.json`` object; pure
+formatting of what ``run`` measured).  The files, figures and tables of a result are the
+report's (:mod:`hybridpg_mj.report`), the flags the command line's (:mod:`hybridpg_mj.cli`).
 
-An experiment on a plant may adapt its preset to the plant (``plant_settings``: the task
-card's settings for that preset): the layers are applied once to find the plant, then
-again on the adapted preset, so the user's file and ``--set`` always win.
+:func:`resolve_config` turns the layers a user gives (a preset, a config file, shortcut
+flags, ``--set KEY=VALUE``) into a validated config.  An experiment on a plant may adapt its
+preset to the plant (``plant_settings``: the task card's settings for that preset): the
+layers are applied once to find the plant, then again on the adapted preset, so the user's
+file and ``--set`` always win.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hybridpg_mj.config import from_dict, load_file, overrides_to_dict, to_dict
+from hybridpg_mj.config import from_dict, load_file, nest, overrides_to_dict, to_dict
 from hybridpg_mj.errors import InputError
 
 
 @dataclass(frozen=True)
 class Shortcut:
-    """A classic flag (``--runs 10``) that sets one config key (``runs``)."""
+    """A classic flag (``--runs 10``) that sets one config key (``runs``).
+
+    The command line derives the flag's type, metavar, choices and default from the config
+    field ``key`` names; ``choices`` lists the values of a string key where the field's type
+    does not."""
 
     flag: str
     key: str
-    type: Callable[[str], Any] | None
-    """Parser of the flag's value; ``None``: a switch that sets the key to ``True``."""
     help: str
+    switch: bool = False
+    """A flag without a value that sets the key to ``True``."""
+    choices: Callable[[], Sequence[Any]] | None = None
+    """The accepted values, looked up when the flag is built (plants, integrators)."""
+    file: bool = False
+    """The value names a file that must exist (stored as an absolute path)."""
+    bounds: tuple[int, int] | None = None
+    """Inclusive range of an integer value, checked when the flag is parsed."""
 
 
 @dataclass(frozen=True)
 class Experiment:
-    """Everything the generic command path needs to know about one experiment."""
+    """Everything the jobs and the command line need to know about one experiment."""
 
     name: str
     help: str
@@ -44,19 +57,23 @@ class Experiment:
     """Preset name -> a full config."""
     run: Callable[[Any, Callable | None], Any]
     """Pure: ``run(config, progress)``; ``progress`` is the search callback."""
-    report: Callable[[Any, Any], dict]
-    """``report(result, results_dir)`` writes the files and returns the summary."""
     summarise: Callable[[Any], dict]
-    """``summarise(result)`` is the ``summary.json`` object, without writing anything."""
-    table: Callable[[dict, Path], str]
-    """The text printed at the end."""
-    default_out: Callable[[Any], Path]
+    """``summarise(result)`` is the ``summary.json`` object; it formats, never simulates."""
+    out_name: Callable[[Any], str]
+    """The default results directory's name (under ``results/``), built from validated
+    identifiers only."""
     iterations: Callable[[Any], int]
-    """Length of the progress bar (the search's M)."""
+    """Length of the progress bar (the search's M; 0: no iterations)."""
     shortcuts: Sequence[Shortcut] = field(default_factory=tuple)
     plant_settings: Callable[[Any], Mapping] | None = None
     """``plant_settings(config)``: overrides the config's plant needs under its preset
     (:func:`hybridpg_mj.plants.tasks.card_overrides`); ``None``: no plants."""
+    notices: Callable[[Any], Sequence[str]] | None = None
+    """``notices(config)``: lines the user should read before the run (e.g. an integrator
+    switched); printed by the job, never by ``run``."""
+    recordable: bool = False
+    """Whether ``--rerun`` can record this experiment (:mod:`hybridpg_mj.record`)."""
+    companion: Companion | None = None
 
 
 def build_config(exp: Experiment, preset: str, layers: Sequence[Mapping]) -> Any:
@@ -83,23 +100,15 @@ def build_config(exp: Experiment, preset: str, layers: Sequence[Mapping]) -> Any
 
 def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
                    shortcuts: Mapping[str, Any], overrides: Sequence[str]) -> Any:
-    """The preset (adapted to the plant), then the file, then the shortcut flags, then
-    ``--set``; validated."""
+    """The preset (adapted to the plant), then the file, then the shortcut flags (dotted
+    key -> value; ``None``: not given), then ``--set``; validated."""
     data: dict = {}
     if config_file is not None:
         data = dict(load_file(config_file))
         kind = data.pop("experiment", exp.name)
         if kind != exp.name:
             raise InputError(f"--config {config_file} is a {kind!r} config, not {exp.name!r}")
-    short: dict = {}
-    for key, value in shortcuts.items():
-        if value is None:
-            continue
-        node = short
-        *head, last = key.split(".")
-        for part in head:
-            node = node.setdefault(part, {})
-        node[last] = value
+    short = nest({k: v for k, v in shortcuts.items() if v is not None})
     config = build_config(exp, preset, [data, short, overrides_to_dict(overrides)])
     config.validate()
     return config
@@ -108,3 +117,45 @@ def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
 def config_document(exp: Experiment, config: Any) -> dict:
     """The ``config.json`` object: ``{"experiment": name, **config}``."""
     return {"experiment": exp.name, **to_dict(config)}
+
+
+_IDENTIFIER = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+
+
+def identifier(text: str, what: str) -> str:
+    """``text`` if it is a plain name (letters, digits, ``_.+-``, no path separator, not
+    ``..``), else an :class:`InputError` naming ``what``: names that become parts of a
+    default output path."""
+    if not _IDENTIFIER.fullmatch(text) or ".." in text:
+        raise InputError(f"{what} must be a plain name (letters, digits, _ . + -), got "
+                         f"{text!r}")
+    return text
+
+
+@dataclass(frozen=True)
+class Companion:
+    """A second experiment a flag adds to a run (``synthetic --theory``), written into the
+    subdirectory ``subdir`` of the run's results."""
+
+    flag: str
+    help: str
+    experiment: str
+    """``"module:SPEC"`` of the companion's :class:`Experiment`."""
+    config: str
+    """``"module:function"`` of ``config(run_config, shortcuts)``: the companion's config
+    from the run's config and the shortcut flags the user gave (dotted key -> value,
+    ``None``: not given)."""
+    subdir: str
+
+
+MAX_THREADS = 256
+"""Most rollout threads any setting may ask for."""
+RUNS = Shortcut("--runs", "runs", "runs per method", bounds=(1, 100_000))
+SEED = Shortcut("--seed", "seed", "root of every generator (numpy SeedSequence)",
+                bounds=(0, 2**63 - 1))
+ITERATIONS = Shortcut("--iterations", "search.M", "search iterations M",
+                      bounds=(1, 1_000_000))
+THREADS = Shortcut("--threads", "threads", "rollout threads (default: all cores)",
+                   bounds=(1, MAX_THREADS))
+SEARCH_SHORTCUTS = (RUNS, SEED, ITERATIONS, THREADS)
+"""The flags every search experiment takes."""

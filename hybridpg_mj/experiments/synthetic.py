@@ -66,8 +66,9 @@ from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     METHODS,
     check_memory,
+    check_run_settings,
     improvement,
-    iteration_rows,
+    quantile,
     timing_record,
     versions,
 )
@@ -78,7 +79,13 @@ from hybridpg_mj.experiments.outcomes import (
     hybrid_better_fraction,
     outcome_counts,
 )
-from hybridpg_mj.experiments.results import check_run_settings, quantile
+from hybridpg_mj.experiments.protocol import (
+    MAX_THREADS,
+    SEARCH_SHORTCUTS,
+    Companion,
+    Experiment,
+    identifier,
+)
 from hybridpg_mj.plants.synthetic import SyntheticFamily
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
 from hybridpg_mj.search.newton import Optima, reference_optima
@@ -284,8 +291,8 @@ class SyntheticConfig:
         if self.search.estimator != "one_point" and self.search.orthogonal \
                 and self.search.J > N_STATE * N_INPUT:
             raise InputError(f"orthogonal directions need J <= {N_STATE * N_INPUT}")
-        if self.threads is not None and not 1 <= self.threads <= 256:
-            raise InputError(f"threads must be in [1, 256], got {self.threads}")
+        if self.threads is not None and not 1 <= self.threads <= MAX_THREADS:
+            raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
         check_memory("synthetic", 2 * self.runs * len(self.ells), self.search.M,
                      N_STATE * N_INPUT)
 
@@ -323,6 +330,8 @@ class SyntheticResult:
     run_system: np.ndarray
     """``(runs,)`` the system of each run."""
     search: SearchResult
+    windows: FixedWindows
+    """The fixed-window rule on every run's final gain (the sensitivity table)."""
     wall_time: dict
 
 
@@ -359,13 +368,14 @@ def run_synthetic(
             for mi in range(len(METHODS)) for i in range(S)]
     result = policy_search(problem, K0, s, rngs, progress)
     t_end = time.perf_counter()
+    windows = final_windows(systems, run_system, result.K[:, -1], config.verdict)
 
     best_run = np.min(result.cost.reshape(2, S, -1), axis=(0, 2))
     c_ref = np.minimum(np.minimum(opt.cost, opt0.cost), best_run)
     return SyntheticResult(
         config=config, systems=systems, k_lin=k_lin, c_lin=c_lin, optima=opt,
         optima_zero=opt0, c_ref=c_ref, methods=[METHODS[0]] * S + [METHODS[1]] * S,
-        run_system=run_system, search=result,
+        run_system=run_system, search=result, windows=windows,
         wall_time={"reference_s": t_ref - t0, "search_s": t_end - t_ref,
                    "total_s": t_end - t0},
     )
@@ -440,7 +450,7 @@ def summary(res: SyntheticResult) -> dict:
             })
         methods[method] = rows
     distinct = _distinct_optima(res)
-    fw = final_windows(res)
+    fw = res.windows
     c_zero = res.search.cost[labels == "model_free", 0]  # C(0) in system order
     with np.errstate(invalid="ignore"):
         avail = improvement(res.c_lin, res.c_ref)
@@ -481,18 +491,18 @@ def summary(res: SyntheticResult) -> dict:
     }
 
 
-def final_windows(res: SyntheticResult) -> FixedWindows:
-    """The fixed-window rule's numbers for every run's final gain over its system's whole
-    support (the worst ratio of the support's states, the mean cost)."""
-    sy, sr = res.systems, res.search
+def final_windows(sy: Systems, run_system: np.ndarray, K_final: np.ndarray,
+                  verdict: VerdictConfig) -> FixedWindows:
+    """The fixed-window rule's numbers for every run's final gain ``(runs, p, n)`` over its
+    system's whole support (the worst ratio of the support's states, the mean cost)."""
     m, n = sy.x0s.shape[1], sy.x0s.shape[2]
-    rows = np.repeat(res.run_system, m)
-    K = np.where(np.isfinite(sr.K[:, -1]), sr.K[:, -1], 0.0)
+    rows = np.repeat(run_system, m)
+    K = np.where(np.isfinite(K_final), K_final, 0.0)
     Q, R = weights()
     fw = fixed_windows(sy.family().select(rows), np.repeat(K, m, axis=0),
-                       sy.x0s[res.run_system].reshape(-1, n), Q, R, WINDOWS_S,
-                       bound=res.config.verdict.bound)
-    bad = ~np.all(np.isfinite(sr.K[:, -1]), axis=(1, 2))
+                       sy.x0s[run_system].reshape(-1, n), Q, R, WINDOWS_S,
+                       bound=verdict.bound)
+    bad = ~np.all(np.isfinite(K_final), axis=(1, 2))
     cost = np.where(bad, np.inf, fw.cost.reshape(-1, m).mean(axis=1))
     ratio = fw.ratio.reshape(-1, m, len(WINDOWS_S)).max(axis=1)
     return FixedWindows(fw.horizons_s, cost, np.where(bad[:, None], np.inf, ratio))
@@ -566,9 +576,12 @@ def timing(res: SyntheticResult) -> dict:
     return timing_record(res.wall_time, res.search.samples[:, -1], res.search.eval_samples)
 
 
-
-
-def synthetic_iteration_rows(res: SyntheticResult) -> list[dict]:
-    """``iterations.parquet`` rows, with each run's system and ℓ."""
-    return iteration_rows(res.methods, res.search,
-                          {"system": res.run_system, "ell": res.systems.ell[res.run_system]})
+SPEC = Experiment(
+    name="synthetic", help="Figure 3: hybrid vs model-free over the scale of f",
+    config_type=SyntheticConfig, presets=CONFIG_PRESETS, run=run_synthetic,
+    summarise=summary, out_name=lambda c: f"synthetic-{identifier(c.preset, 'preset')}",
+    iterations=lambda c: c.search.M, shortcuts=SEARCH_SHORTCUTS, recordable=True,
+    companion=Companion(
+        "--theory", "also measure the ℓ threshold against Theorem 1 on 20 fixed systems (5 "
+        "when --runs < 20): theory/threshold.json", "hybridpg_mj.experiments.theory:SPEC",
+        "hybridpg_mj.experiments.theory:companion_config", "theory"))

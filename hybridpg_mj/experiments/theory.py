@@ -38,6 +38,7 @@ and ``ℓ'_f = ℓ L'_g`` and the theorem's bound on the family parameter is
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -46,7 +47,8 @@ import numpy as np
 
 from hybridpg_mj.control import lqr
 from hybridpg_mj.experiments import synthetic as syn
-from hybridpg_mj.experiments.results import quantile
+from hybridpg_mj.experiments.common import quantile
+from hybridpg_mj.experiments.protocol import Experiment
 from hybridpg_mj.plants.analytic import paper_synthetic_f
 from hybridpg_mj.search import SearchConfig, policy_search
 from hybridpg_mj.verdict import VerdictConfig
@@ -430,3 +432,23 @@ def threshold_summary(res: ThresholdResult) -> dict:
             "delta_theorem": q([c.theorem.delta for c in consts]),
         },
     }
+
+
+def companion_config(config: syn.SyntheticConfig, shortcuts: dict) -> ThresholdConfig:
+    """``--theory``: Theorem 1's threshold on 20 fixed systems (5 when ``runs`` < 20), the
+    run's seed, and the run's ``--iterations`` if given."""
+    search = threshold_search()
+    if shortcuts.get("search.M") is not None:
+        search = dataclasses.replace(search, M=shortcuts["search.M"])
+    return ThresholdConfig(systems=5 if config.runs < 20 else 20, seed=config.seed,
+                              search=search)
+
+
+def _run(config: ThresholdConfig, progress: Callable | None = None) -> ThresholdResult:
+    return empirical_threshold(config, progress)
+
+
+SPEC = Experiment(
+    name="theory", help="the empirical ℓ threshold against Theorem 1 on fixed systems",
+    config_type=ThresholdConfig, presets={"default": ThresholdConfig}, run=_run,
+    summarise=threshold_summary, out_name=lambda c: "theory", iterations=lambda c: 0)

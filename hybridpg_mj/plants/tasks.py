@@ -9,7 +9,7 @@ evaluation horizon in seconds and a label.  The state is always all of the
 model's joints (named by :meth:`Plant.state_names`), measured from its equilibrium.
 
 Assets of dm_control and Gymnasium are read from the installed packages (located with
-``importlib.util.find_spec``, never copied); Gymnasium is the optional ``gym`` extra.
+``importlib.util.find_spec``, never copied); Gymnasium is the optional ``gym`` extra, dm_control the ``dmc`` extra.
 A user MJCF (``--model PATH.xml``) gets :func:`user_card`: x0 = 0.1 on every joint
 position, 0 on the velocities; ``Q = I``, ``R = I``; the sign rule with ``s = max |K_lin|``.
 """
@@ -155,7 +155,7 @@ def relative_box(k_lin, factor: float) -> tuple[tuple[float, float], ...]:
 
 
 def _dmc() -> Path:
-    return package_asset("dm_control", "suite/cartpole.xml")
+    return package_asset("dm_control", "suite/cartpole.xml", extra="dmc")
 
 
 def _gym(name: str) -> Callable[[], Path]:
@@ -175,9 +175,9 @@ TASKS: dict[str, TaskCard] = {
     "dmc-cartpole": TaskCard(
         "dmc-cartpole", "dm_control suite cart-pole",
         MjcfSource(_dmc, "dm_control (installed): suite/cartpole.xml", frame_skip=5),
-        x0=(0.0, 0.5, 0.0, 0.0), box_scale=15.0,
+        x0=(0.0, 0.5, 0.0, 0.0), box_scale=15.0, extra="dmc",
         # a cliff (the pole falls) within 0.1 of K_lin and an ill-conditioned valley:
-        # η = 3e-3 under a 0.02 trust region for 240 iterations (README, "Plants")
+        # η = 3e-3 under a 0.02 trust region for 240 iterations (docs/plants.md)
         settings={"default": {"search": {"eta": 3e-3, "max_step": 0.02, "M": 240}},
                   "budget": {"search": {"eta": 3e-3, "max_step": 0.02}}},
         notes="x0: K_lin saturates the actuator for 6 control steps, the cart stays off "
@@ -188,7 +188,7 @@ TASKS: dict[str, TaskCard] = {
     "dmc-cartpole-wall": TaskCard(
         "dmc-cartpole-wall", "dm_control suite cart-pole, driven onto the slider's end",
         MjcfSource(_dmc, "dm_control (installed): suite/cartpole.xml", frame_skip=5),
-        x0=(0.5, 0.5, 0.0, 0.0), box_scale=15.0,
+        x0=(0.5, 0.5, 0.0, 0.0), box_scale=15.0, extra="dmc",
         # the default's 0.1 trust region steps past the edge where the saturating
         # actuator can still catch the pole (every run fell at iteration 9)
         settings=_for_default({"max_step": 0.02}),
@@ -204,7 +204,7 @@ TASKS: dict[str, TaskCard] = {
                    frame_skip=2),
         x0=(0.3, 0.3, 0.0, 0.0), box_scale=15.0, extra="gym",
         # K_lin is within 0.018 % of K*: the default's η = 1e-3 gets 95 % of it in 120
-        # iterations, η = 3e-3 all of it (README)
+        # iterations, η = 3e-3 all of it (docs/plants.md)
         settings=_for_default({"eta": 3e-3}),
         notes="x0: K_lin converges (from (0.5, 0.5, 0, 0) it falls); pole tilted "
               "1.67 mrad: the equilibrium search finds its upright; ctrl "

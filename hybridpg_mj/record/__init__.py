@@ -1,28 +1,34 @@
-"""Rerun recordings of the experiments (``--rerun``); only the CLI and runners call these.
+"""Rerun recordings of the experiments (``--rerun``), fed by the search callback.
 
-Live: ``add_rerun_flags(parser)``, ``sinks_from_args(args, out_dir)``, then a recorder
-(``PendulumRecorder.for_config``, ``SyntheticRecorder.for_config``) as the search's
-progress callback and its ``finish(...)`` at the end.  After the fact:
-``pendulum_recording``, ``synthetic_recording``, ``landscape_recording``.
-``read_properties(path)`` reads a recording's properties back.
+Live: a :class:`~hybridpg_mj.record.sinks.RerunSinks` (``sinks_from_args``), then
+:func:`~hybridpg_mj.record.recorders.open_recorder` as the search's progress callback and its
+``finish(result, summary, config)`` at the end.  After the fact: ``pendulum_recording``,
+``synthetic_recording``, ``landscape_recording``.  ``read_properties(path)`` reads a
+recording's properties back.  The names below are imported when first used (``rerun`` is
+slow to load and the command line must start fast).
 """
 
-from hybridpg_mj.record.landscape import landscape_recording
-from hybridpg_mj.record.live import LiveRecorder
-from hybridpg_mj.record.pendulum import PendulumRecorder, pendulum_recording
-from hybridpg_mj.record.properties import read_properties
-from hybridpg_mj.record.sinks import RerunSinks, add_rerun_flags, sinks_from_args
-from hybridpg_mj.record.synthetic import SyntheticRecorder, synthetic_recording
+from __future__ import annotations
 
-__all__ = [
-    "LiveRecorder",
-    "PendulumRecorder",
-    "RerunSinks",
-    "SyntheticRecorder",
-    "add_rerun_flags",
-    "landscape_recording",
-    "pendulum_recording",
-    "read_properties",
-    "sinks_from_args",
-    "synthetic_recording",
-]
+import importlib
+
+_NAMES = {
+    "landscape_recording": "hybridpg_mj.record.landscape",
+    "LiveRecorder": "hybridpg_mj.record.live",
+    "PendulumRecorder": "hybridpg_mj.record.pendulum",
+    "pendulum_recording": "hybridpg_mj.record.pendulum",
+    "read_properties": "hybridpg_mj.record.properties",
+    "RerunSinks": "hybridpg_mj.record.sinks",
+    "sinks_from_args": "hybridpg_mj.record.sinks",
+    "SyntheticRecorder": "hybridpg_mj.record.synthetic",
+    "synthetic_recording": "hybridpg_mj.record.synthetic",
+    "open_recorder": "hybridpg_mj.record.recorders",
+}
+
+__all__ = sorted(_NAMES)
+
+
+def __getattr__(name: str):
+    if name not in _NAMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_NAMES[name]), name)

@@ -1,14 +1,13 @@
 """Where a recording goes: the ``.rrd`` file, a running viewer, a served web viewer.
 
-``add_rerun_flags`` adds ``--rerun``, ``--rerun-connect [ADDR]`` and ``--rerun-serve`` to a
-parser; ``sinks_from_args`` turns them into a :class:`RerunSinks`; ``open_stream`` opens a
+``sinks_from_args`` turns the ``--rerun``, ``--rerun-connect [ADDR]`` and ``--rerun-serve``
+flags into a :class:`RerunSinks`; ``open_stream`` opens a
 recording stream on those sinks.  Any of the three flags writes the file (the live sinks
 come in addition to it, never instead).
 """
 
 from __future__ import annotations
 
-import argparse
 import socket
 import time
 import uuid
@@ -18,11 +17,13 @@ from urllib.parse import quote, urlsplit
 
 import rerun as rr
 
-DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
-"""Rerun's own default gRPC address (a viewer started with ``rerun`` listens there)."""
-DEFAULT_SERVE_GRPC_PORT = 9876
-DEFAULT_SERVE_WEB_PORT = 9090
-LOOPBACK = "127.0.0.1"
+from hybridpg_mj.record.addresses import (  # noqa: F401  (DEFAULT_CONNECT re-exported)
+    DEFAULT_CONNECT,
+    DEFAULT_SERVE_GRPC_PORT,
+    DEFAULT_SERVE_WEB_PORT,
+    LOOPBACK,
+    grpc_url,
+)
 
 
 @dataclass(frozen=True)
@@ -45,30 +46,9 @@ class RerunSinks:
         return self.file is not None or self.connect is not None or self.serve
 
 
-def grpc_url(addr: str) -> str:
-    """``HOST:PORT`` or a full ``rerun+http://HOST:PORT/proxy`` URL, as the full URL."""
-    if "://" in addr:
-        return addr
-    return f"rerun+http://{addr}/proxy"
-
-
-def add_rerun_flags(parser: argparse.ArgumentParser) -> None:
-    """Add ``--rerun``, ``--rerun-connect [ADDR]``, ``--rerun-serve`` to ``parser``."""
-    parser.add_argument("--rerun", action="store_true",
-                        help="write DIR/recording.rrd (incrementally: a killed run leaves "
-                             "the iterations done)")
-    parser.add_argument("--rerun-connect", nargs="?", const=DEFAULT_CONNECT, default=None,
-                        metavar="ADDR",
-                        help="also stream live to a running Rerun viewer at ADDR "
-                             f"(HOST:PORT or URL; default {DEFAULT_CONNECT}); implies --rerun")
-    parser.add_argument("--rerun-serve", action="store_true",
-                        help="also serve the recording live: gRPC on "
-                             f"{LOOPBACK}:{DEFAULT_SERVE_GRPC_PORT} and a web viewer on "
-                             f"http://{LOOPBACK}:{DEFAULT_SERVE_WEB_PORT}; implies --rerun")
-
-
-def sinks_from_args(args: argparse.Namespace, out_dir: Path) -> RerunSinks | None:
-    """The sinks the flags ask for, with the file at ``out_dir/recording.rrd``; None if none."""
+def sinks_from_args(args, out_dir: Path) -> RerunSinks | None:
+    """The sinks that ``rerun``, ``rerun_connect``, ``rerun_serve`` (attributes of ``args``)
+    ask for, with the file at ``out_dir/recording.rrd``; None if none."""
     connect = getattr(args, "rerun_connect", None)
     serve = bool(getattr(args, "rerun_serve", False))
     if not (getattr(args, "rerun", False) or connect is not None or serve):

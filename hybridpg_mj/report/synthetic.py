@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridpg_mj.experiments import synthetic as syn
 from hybridpg_mj.experiments.common import METHODS
+from hybridpg_mj.report.runs import iteration_rows, write_run_files
 
 
 def write_figures(s: dict, dir_path: Path, formats: tuple[str, ...] = ("png", "pdf")
@@ -27,7 +29,7 @@ def write_figures(s: dict, dir_path: Path, formats: tuple[str, ...] = ("png", "p
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hybridpg_mj.experiments.figures import COLORS, save
+    from hybridpg_mj.report.figures import COLORS, save
 
     labels = {"hybrid": "hybrid (K_0 = K_lin)", "model_free": "model-free (K_0 = 0)"}
     dir_path = Path(dir_path)
@@ -91,18 +93,31 @@ def write_figures(s: dict, dir_path: Path, formats: tuple[str, ...] = ("png", "p
     return out
 
 
-def report(res, d) -> dict:
+def write(res: syn.SyntheticResult, d) -> dict:
     """Write every result file of ``res`` into an open
-    :class:`~hybridpg_mj.experiments.results.ResultsDir` ``d``; return the summary."""
-    from hybridpg_mj.experiments import synthetic as syn
-    from hybridpg_mj.experiments.common import write_run_files
-
+    :class:`~hybridpg_mj.files.outdir.ResultsDir` ``d``; return the summary."""
     s = syn.summary(res)
+    rows = iteration_rows(res.methods, res.search,
+                          {"system": res.run_system, "ell": res.systems.ell[res.run_system]})
     write_run_files(d, config=syn.config_record(res), provenance=syn.provenance_record(res),
-                    records=syn.run_records(res), iterations=syn.synthetic_iteration_rows(res),
-                    summary=s, timing=syn.timing(res))
+                    records=syn.run_records(res), iterations=rows, summary=s,
+                    timing=syn.timing(res))
     write_figures(s, d.file("."))
     return s
+
+
+def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
+    """Figures 3a and 3b of a finished results directory, from its ``summary.json``."""
+    import json
+
+    return write_figures(json.loads((Path(dir_path) / "summary.json").read_text()),
+                         Path(dir_path))
+
+
+def table(s: dict, out: Path) -> str:
+    """What ``hybridpg synthetic`` prints: the table and where the files went."""
+    return (f"{summary_table(s)}\nresults: {out}/  figures: {out}/fig3a_improvement_vs_ell.png, "
+            f"{out}/fig3b_samples_vs_ell.png (and .pdf)")
 
 
 def summary_table(s: dict) -> str:

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridpg_mj.experiments.figures import save
 from hybridpg_mj.experiments.landscape import (
     Example1Config,
     Example1Result,
@@ -23,9 +22,10 @@ from hybridpg_mj.experiments.landscape import (
     summary,
 )
 from hybridpg_mj.jsonio import write_json
+from hybridpg_mj.report.figures import save
 
 
-def report(res: LandscapeResult, d) -> dict:
+def write(res: LandscapeResult, d) -> dict:
     """Write ``config.json``, ``summary.json``, ``details.json`` and the figures into the
     open results directory ``d``; return the summary."""
     from hybridpg_mj.config import to_dict
@@ -89,7 +89,7 @@ def write_grid(res: LandscapeResult, path: Path) -> None:
     pq.write_table(table.replace_schema_metadata({"landscape": json.dumps(meta)}), path)
 
 
-def redraw(dir_path: Path) -> list[Path]:
+def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
     """Redraw the figures of a landscape results directory from its ``grid.parquet``."""
     import json
     from types import SimpleNamespace

@@ -37,8 +37,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from hybridpg_mj import __version__
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.interrupts import deferred
@@ -333,10 +331,38 @@ class ResultsDir:
                 fh.write(dumps(row) + "\n")
 
     def parquet(self, name: str, rows: list[dict]) -> None:
-        """A table, one row per dict (see :func:`~hybridpg_mj.experiments.tables.write_parquet`)."""
-        from hybridpg_mj.experiments.tables import write_parquet
+        """A table, one row per dict (see :func:`~hybridpg_mj.files.tables.write_parquet`)."""
+        from hybridpg_mj.files.tables import write_parquet
 
         write_parquet(self.file(name), rows)
+
+    def sub(self, name: str) -> SubDir:
+        """The subdirectory ``name`` of the directory being written (created now)."""
+        self.file(name).mkdir()
+        return SubDir(self, name)
+
+
+class SubDir:
+    """A subdirectory of an open :class:`ResultsDir`: the same writers, names inside it."""
+
+    def __init__(self, parent: ResultsDir, name: str):
+        self.parent, self.name = parent, name
+
+    @property
+    def path(self) -> Path:
+        return self.parent.file(self.name)
+
+    def file(self, name: str) -> Path:
+        return self.parent.file(f"{self.name}/{name}")
+
+    def json(self, name: str, obj: Any) -> None:
+        self.parent.json(f"{self.name}/{name}", obj)
+
+    def jsonl(self, name: str, rows: list[Any]) -> None:
+        self.parent.jsonl(f"{self.name}/{name}", rows)
+
+    def parquet(self, name: str, rows: list[dict]) -> None:
+        self.parent.parquet(f"{self.name}/{name}", rows)
 
 
 _RENAME_EXCHANGE = 2
@@ -356,29 +382,6 @@ def _exchange(a: Path, b: Path) -> bool:
     if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
         return False
     raise OSError(err, os.strerror(err), str(b))
-
-
-# ----------------------------------------------------------------------------- shared helpers
-
-
-def check_run_settings(runs: int, seed: int, search) -> None:
-    """The settings every experiment shares: ``runs >= 1``, ``seed >= 0``, a valid search."""
-    if runs < 1:
-        raise InputError(f"runs must be >= 1, got {runs}")
-    if seed < 0:
-        raise InputError(f"seed must be >= 0, got {seed}")
-    try:
-        search.validate()
-    except ValueError as err:
-        raise InputError(str(err)) from None
-
-
-def quantile(values: np.ndarray, q: float) -> float:
-    """Quantile without interpolation (a value of some run; ``±inf`` values allowed)."""
-    values = np.asarray(values, dtype=float)
-    if values.size == 0:
-        return float("nan")
-    return float(np.quantile(values, q, method="inverted_cdf"))
 
 
 def load_jsonl(path: Path) -> list[dict]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 from collections import defaultdict
+from collections.abc import Iterable
 from pathlib import Path
 
 import matplotlib
@@ -27,7 +28,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hybridpg_mj.experiments.figures import COLORS, save  # noqa: E402
+from hybridpg_mj.jsonio import dumps  # noqa: E402
+from hybridpg_mj.report.figures import COLORS, save  # noqa: E402
 
 METHODS = ("hybrid", "model_free")
 TITLES = {"hybrid": "hybrid (K_0 = K_lin)", "model_free": "model-free"}
@@ -65,10 +67,10 @@ def load_points(sweep_dir: Path) -> list[dict]:
 
 
 def _presets(kind: str) -> tuple[dict, dict]:
+    from hybridpg_mj import experiments
     from hybridpg_mj.config import to_dict
-    from hybridpg_mj.experiments.commands import EXPERIMENTS
 
-    exp = EXPERIMENTS[kind]()
+    exp = experiments.load(kind)
     return (to_dict(exp.presets["paper"]().search), to_dict(exp.presets["default"]().search))
 
 
@@ -189,3 +191,24 @@ def _j_t_lines(groups: dict[str, list[dict]], plant: str, out_dir: Path) -> list
                                   else f" (paper's {key} = {paper[key]})"))
     axes[0, 0].legend(fontsize=8)
     return save(fig, out_dir / f"{plant.replace('-', '_')}_J_T", formats=("png",))
+
+
+def table(summary: dict) -> str:
+    """A short text table: per point, each method's stabilised rate."""
+    lines = []
+    for p in summary["points"]:
+        grid = " ".join(f"{k}={dumps(v)}" for k, v in p["grid"].items())
+        if p["error"] is not None:
+            lines.append(f"{p['name']:<16} {grid}  error: {p['error']}")
+            continue
+        lines.append(f"{p['name']:<16} {grid}  {_rates(p['kind'], p['summary'])}")
+    return "\n".join(lines)
+
+
+def _rates(kind: str, s: dict) -> str:
+    parts = []
+    for method, m in s["methods"].items():
+        rows: Iterable[dict] = m if isinstance(m, list) else [m]
+        rate = [r["stabilised_rate"] for r in rows]
+        parts.append(f"{method} stabilised {sum(rate) / len(rate):.0%}")
+    return ", ".join(parts)

@@ -10,31 +10,34 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridpg_mj.experiments import figures
-from hybridpg_mj.experiments.common import iteration_rows, write_run_files
+from hybridpg_mj.experiments import pendulum as pend
+from hybridpg_mj.report import figures
+from hybridpg_mj.report.runs import iteration_rows, write_run_files
 
 
-def report(res, d) -> dict:
+def write(res: pend.PendulumResult, d) -> dict:
     """Write every result file of ``res`` into an open
-    :class:`~hybridpg_mj.experiments.results.ResultsDir` ``d``; return the summary."""
-    from hybridpg_mj.experiments import pendulum as pend
-
+    :class:`~hybridpg_mj.files.outdir.ResultsDir` ``d``; return the summary."""
     summary = pend.summary(res)
     write_run_files(d, config=pend.config_record(res), provenance=pend.provenance_record(res),
                     records=pend.run_records(res),
                     iterations=iteration_rows(res.methods, res.search), summary=summary,
                     timing=pend.timing(res))
-    write_figures(d.file("."))
+    redraw(d.file("."))
     return summary
 
 
-def write_figures(dir_path: Path, traces: bool = False) -> list[Path]:
+def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
     """Figures 4a and 4b of the result directory ``dir_path`` (from its files)."""
     import json
 
     import pyarrow.parquet as pq
 
+    from hybridpg_mj.errors import InputError
+
     dir_path = Path(dir_path)
+    if not (dir_path / "iterations.parquet").exists():
+        raise InputError(f"{dir_path} has no iterations.parquet")
     summary = json.loads((dir_path / "summary.json").read_text())
     it = pq.read_table(dir_path / "iterations.parquet",
                        columns=["run", "m", "method", "cost", "samples"]).to_pydict()

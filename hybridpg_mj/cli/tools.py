@@ -1,34 +1,19 @@
-"""The ``hybridpg`` command line.
-
-Subcommands: ``linearize``, ``cost``, ``plants`` (task cards), ``bench`` (core engine),
-``pendulum`` (Figure 4), ``mismatch`` (wrong models), ``synthetic`` (Figure 3),
-``landscape`` (Figures 1, 2, 5).  Bad input prints one line
-``hybridpg: error: ...`` on stderr and exits with status 2; nothing is written.
-"""
+"""The tool subcommands: ``linearize``, ``cost``, ``plants``, ``bench``."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-from collections.abc import Sequence
 
 import numpy as np
 
+from hybridpg_mj.cli import flags
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.jsonio import dumps
 from hybridpg_mj.plants import DEFAULT_PLANT, PLANTS, make_plant
-from hybridpg_mj.plants.mujoco_plant import collected_warnings
 
 PAPER_X0 = [0.8, 0.8, 0.2, 0.2]
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line and exit status 2."""
-
-    def error(self, message: str):  # type: ignore[override]
-        raise InputError(message)
 
 
 def parse_matrix(text: str, name: str, shape: tuple[int, ...]) -> np.ndarray:
@@ -94,51 +79,7 @@ def _plant(args: argparse.Namespace):
 
 
 MAX_T = 1_000_000
-MAX_THREADS = 256
-
-
-def _horizon(text: str) -> int:
-    value = _positive_int(text)
-    if value > MAX_T:
-        raise argparse.ArgumentTypeError(f"must be <= {MAX_T}, got {value}")
-    return value
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be finite and > 0 seconds, got {text}")
-    return value
-
-
-def _tolerance(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1), got {text}")
-    return value
-
-
-def _threads(text: str) -> int:
-    value = _positive_int(text)
-    if value > MAX_THREADS:
-        raise argparse.ArgumentTypeError(f"must be <= {MAX_THREADS}, got {value}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
-    return value
+"""Most steps of one cost rollout."""
 
 
 def cmd_linearize(args: argparse.Namespace) -> int:
@@ -247,123 +188,68 @@ def cmd_plants(args: argparse.Namespace) -> int:
 def _add_plant(p: argparse.ArgumentParser) -> None:
     from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
 
-    p.add_argument("--plant", default=DEFAULT_PLANT, help=f"one of: {', '.join(PLANTS)}")
-    p.add_argument("--mjcf", default=None,
-                   help="another MJCF file for the plant's card (its joint names)")
-    p.add_argument("--model", default=None,
+    g = p.add_argument_group("plant")
+    g.add_argument("--plant", default=DEFAULT_PLANT, choices=list(PLANTS),
+                   help="registered plant (hybridpg plants)")
+    g.add_argument("--model", default=None, metavar="FILE",
                    help="any MJCF file: state = all hinge/slide joints (overrides --plant)")
-    p.add_argument("--integrator", default=None, choices=INTEGRATORS,
-                   help="integrator used instead of RK4 (default Euler)")
+    g.add_argument("--mjcf", default=None, metavar="FILE",
+                   help="another MJCF file for the plant's card (the card's joint names)")
+    g.add_argument("--integrator", default=None, choices=INTEGRATORS,
+                   help="integrator used instead of RK4 (default: Euler)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from hybridpg_mj import __version__
+def _add_weights(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--q", metavar="JSON", help="diagonal of Q as a JSON list (default: ones)")
+    p.add_argument("--r", metavar="JSON", help="diagonal of R as a JSON list (default: ones)")
 
-    parser = _Parser(prog="hybridpg", description=__doc__.splitlines()[0])
-    parser.add_argument("--version", action="version", version=f"hybridpg {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    p = sub.add_parser("linearize", help="(A, B) by finite differences, and the LQR gain")
+def register_linearize(sub, name: str, help: str) -> None:
+    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
     _add_plant(p)
-    p.add_argument("--q", help="diagonal of Q as a JSON list (default: ones)")
-    p.add_argument("--r", help="diagonal of R as a JSON list (default: ones)")
-    p.add_argument("--json", action="store_true", help="one-line JSON")
+    _add_weights(p)
+    p.add_argument("--json", action="store_true", help="one-line JSON (default: indented)")
     p.add_argument("--describe", action="store_true",
                    help="also the state and input names and the equilibrium")
     p.set_defaults(func=cmd_linearize)
 
-    p = sub.add_parser("cost", help="closed-loop cost of one gain u = -K x")
+
+def register_cost(sub, name: str, help: str) -> None:
+    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
     _add_plant(p)
-    p.add_argument("--K", required=True, help="gain as a JSON nested list, shape (p, n)")
-    p.add_argument("--x0", help=f"initial state as a JSON list (default: the plant's card; "
-                                f"cartpole {PAPER_X0})")
-    p.add_argument("--T", type=_horizon, default=None,
-                   help=f"horizon of the cost in steps (<= {MAX_T}); overrides --horizon")
-    p.add_argument("--horizon", type=_seconds, default=None,
-                   help="horizon of the cost in seconds (default: the task card's, 100)")
-    p.add_argument("--max-horizon", type=_seconds, default=400.0,
-                   help="cap in seconds of the verdict's automatic extension (default 400)")
-    p.add_argument("--tol", type=_tolerance, default=1e-3,
-                   help="tolerance of the fixed-window rule |x_T| <= tol |x_0| (in (0, 1))")
-    p.add_argument("--q", help="diagonal of Q as a JSON list (default: ones)")
-    p.add_argument("--r", help="diagonal of R as a JSON list (default: ones)")
+    p.add_argument("--K", required=True, metavar="JSON",
+                   help="gain as a JSON nested list, shape (p, n)")
+    p.add_argument("--x0", metavar="JSON",
+                   help=f"initial state as a JSON list (default: the plant's card; cartpole "
+                        f"{PAPER_X0})")
+    p.add_argument("--T", type=flags.int_in(1, MAX_T), default=None, metavar="STEPS",
+                   help="horizon of the cost in steps; overrides --horizon")
+    p.add_argument("--horizon", type=flags.seconds, default=None, metavar="S",
+                   help="horizon of the cost in seconds (default: the task card's)")
+    p.add_argument("--max-horizon", type=flags.seconds, default=400.0, metavar="S",
+                   help="cap in seconds of the verdict's automatic extension")
+    p.add_argument("--tol", type=flags.fraction, default=1e-3,
+                   help="tolerance of the fixed-window rule |x_T| <= tol |x_0|")
+    _add_weights(p)
     p.add_argument("--json", action="store_true", help="JSON output (the only format)")
     p.set_defaults(func=cmd_cost)
 
-    p = sub.add_parser("plants", help="the registered plants and their task cards")
-    p.add_argument("--json", action="store_true", help="one-line JSON")
+
+def register_plants(sub, name: str, help: str) -> None:
+    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
+    p.add_argument("--json", action="store_true", help="one-line JSON (default: text)")
     p.set_defaults(func=cmd_plants)
 
-    p = sub.add_parser("bench", help="engine vs open-loop vs Python-loop env-steps/s")
-    p.add_argument("--batch", type=_positive_int, default=512)
-    p.add_argument("--steps", type=_positive_int, default=1000)
-    p.add_argument("--threads", type=_threads, default=2, help=f"<= {MAX_THREADS}")
-    p.add_argument("--json", action="store_true")
+
+def register_bench(sub, name: str, help: str) -> None:
+    from hybridpg_mj.experiments.protocol import MAX_THREADS
+
+    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
+    p.add_argument("--batch", type=flags.int_in(1, 1_000_000), default=512, metavar="N",
+                   help="closed loops simulated at once")
+    p.add_argument("--steps", type=flags.int_in(1, 10_000_000), default=1000, metavar="N",
+                   help="steps of each loop")
+    p.add_argument("--threads", type=flags.int_in(1, MAX_THREADS), default=2, metavar="N",
+                   help="rollout threads")
+    p.add_argument("--json", action="store_true", help="one-line JSON (default: text)")
     p.set_defaults(func=cmd_bench)
-
-    for register in _experiment_commands():
-        register(sub)
-    return parser
-
-
-def _experiment_commands():
-    """Registration functions of the experiment subcommands (each adds its own parser)."""
-    from hybridpg_mj.experiments import cli_commands
-
-    return cli_commands()
-
-
-def _warnings_notice(warnings: list[str]) -> None:
-    if warnings:
-        print(f"hybridpg: notice: MuJoCo warned {len(warnings)} times (e.g. "
-              f"{warnings[0].split('.')[0]!r}): simulations of failing gains, each counted as "
-              f"diverged", file=sys.stderr)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``hybridpg`` (through :mod:`hybridpg_mj.__main__`); returns the exit
-    status.  Ctrl-C: one line, 130; SIGTERM: one line, 143; either way the results directory
-    being written is removed and the lock on ``--out`` released."""
-    from hybridpg_mj.experiments.results import release_out_locks
-    from hybridpg_mj.interrupts import Terminated, interrupt_status, sigterm_raises
-
-    try:
-        with sigterm_raises():
-            try:
-                args = build_parser().parse_args(argv)
-                with collected_warnings() as warnings:
-                    try:
-                        return int(args.func(args) or 0)
-                    finally:
-                        _warnings_notice(warnings)
-            finally:  # a run that failed between its check of --out and its write
-                release_out_locks()
-    except InputError as err:
-        message = " ".join(str(err).split())
-        print(f"hybridpg: error: {message}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("hybridpg: interrupted", file=sys.stderr)
-        return 130
-    except Terminated:
-        print("hybridpg: terminated", file=sys.stderr)
-        return 143
-    except BrokenPipeError:  # the reader of our output went away (e.g. `| head`)
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return 141
-    except OSError as err:  # e.g. the disk filled up while writing results
-        print(f"hybridpg: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "),
-              file=sys.stderr)
-        return 2
-    except ImportError as err:  # a C extension's import cut short by Ctrl-C or SIGTERM
-        status = interrupt_status(err)
-        if status is None:
-            raise
-        print("hybridpg: interrupted" if status == 130 else "hybridpg: terminated",
-              file=sys.stderr)
-        return status
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -23,7 +23,7 @@ import time
 from collections.abc import Iterator
 
 from hybridpg_mj.errors import InputError
-from hybridpg_mj.experiments.sweep import Unit, execute_unit
+from hybridpg_mj.jobs.units import Unit, execute_unit
 
 RAY_HINT = "--backend ray needs Ray, an optional extra: pip install 'hybridpg_mj[ray]'"
 

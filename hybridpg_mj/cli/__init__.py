@@ -1,0 +1,133 @@
+"""The ``hybridpg`` command line: flags only.
+
+Each subcommand is named here with its one-line help and the ``"module:function"`` that adds
+its flags; only the subcommand being run is imported (``hybridpg --version`` and ``hybridpg
+pendulum --help`` load no simulator, plotting or recording library they do not need).  Bad
+input prints one line ``hybridpg: error: ...`` on stderr and exits with status 2; nothing is
+written.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+
+from hybridpg_mj.cli.flags import HelpFormatter, Parser
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments import EXPERIMENTS, HELP
+
+TOOLS: dict[str, tuple[str, str]] = {
+    "linearize": ("hybridpg_mj.cli.tools:register_linearize",
+                  "(A, B) by finite differences, and the LQR gain"),
+    "cost": ("hybridpg_mj.cli.tools:register_cost", "closed-loop cost of one gain u = -K x"),
+    "plants": ("hybridpg_mj.cli.tools:register_plants",
+               "the registered plants and their task cards"),
+    "bench": ("hybridpg_mj.cli.tools:register_bench",
+              "engine vs open-loop vs Python-loop env-steps/s"),
+}
+AFTER: dict[str, tuple[str, str]] = {
+    "sweep": ("hybridpg_mj.cli.sweep:register",
+              "grids of experiments as resumable units (local or Ray)"),
+    "plot": ("hybridpg_mj.cli.plot:register",
+             "redraw the figures of a finished results directory"),
+}
+COMMANDS: dict[str, tuple[str, str]] = {
+    **TOOLS,
+    **{name: ("hybridpg_mj.cli.experiments:register", HELP[name]) for name in EXPERIMENTS},
+    **AFTER,
+}
+"""Subcommand -> (``"module:function"`` that adds its parser, one-line help)."""
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word that is not an option), or None."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> Parser:
+    """The parser, with the full flags of the subcommand ``argv`` names (every subcommand's
+    when ``argv`` is None: for documentation and tests)."""
+    from hybridpg_mj import __version__
+
+    parser = Parser(prog="hybridpg", formatter_class=HelpFormatter,
+                    description="A MuJoCo benchmark of LQR warm starts for model-free policy "
+                                "search (Qu, Yu, Low & Wierman 2020).",
+                    epilog="`hybridpg COMMAND --help` shows a command's flags.")
+    parser.add_argument("--version", action="version", version=f"hybridpg {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    wanted = _command_of(argv) if argv is not None else None
+    for name, (entry, help) in COMMANDS.items():
+        if argv is None or name == wanted:
+            module, _, attr = entry.partition(":")
+            getattr(importlib.import_module(module), attr)(sub, name, help)
+        else:
+            sub.add_parser(name, help=help, add_help=False)
+    return parser
+
+
+def _warnings_notice(warnings: list[str]) -> None:
+    if warnings:
+        print(f"hybridpg: notice: MuJoCo warned {len(warnings)} times (e.g. "
+              f"{warnings[0].split('.')[0]!r}): simulations of failing gains, each counted as "
+              f"diverged", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``hybridpg`` (through :mod:`hybridpg_mj.__main__`); returns the exit
+    status.  Ctrl-C: one line, 130; SIGTERM: one line, 143; either way the results directory
+    being written is removed and the lock on ``--out`` released."""
+    from hybridpg_mj.files.outdir import release_out_locks
+    from hybridpg_mj.interrupts import Terminated, interrupt_status, sigterm_raises
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        with sigterm_raises():
+            try:
+                parser = build_parser(argv)
+                args = parser.parse_args(argv)
+                if args.command is None:  # `hybridpg` alone: what it can do
+                    parser.print_help()
+                    return 0
+                from hybridpg_mj.plants.mujoco_plant import collected_warnings
+
+                with collected_warnings() as warnings:
+                    try:
+                        return int(args.func(args) or 0)
+                    finally:
+                        _warnings_notice(warnings)
+            finally:  # a run that failed between its check of --out and its write
+                release_out_locks()
+    except InputError as err:
+        message = " ".join(str(err).split())
+        print(f"hybridpg: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hybridpg: interrupted", file=sys.stderr)
+        return 130
+    except Terminated:
+        print("hybridpg: terminated", file=sys.stderr)
+        return 143
+    except BrokenPipeError:  # the reader of our output went away (e.g. `| head`)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    except OSError as err:  # e.g. the disk filled up while writing results
+        print(f"hybridpg: error: {err.strerror or err}: {err.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return 2
+    except ImportError as err:  # a C extension's import cut short by Ctrl-C or SIGTERM
+        status = interrupt_status(err)
+        if status is None:
+            raise
+        print("hybridpg: interrupted" if status == 130 else "hybridpg: terminated",
+              file=sys.stderr)
+        return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""Run one experiment into one results directory.
+
+:func:`run_experiment` takes a resolved config and an output path, runs the experiment's pure
+``run`` with the callbacks it is given (progress, a live recording), and writes every file
+through its report into a :class:`~hybridpg_mj.files.outdir.ResultsDir`, which appears at
+``out`` whole or not at all.  A companion experiment (``synthetic --theory``) runs after it
+into a subdirectory of the same results.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hybridpg_mj import experiments, report
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.protocol import Experiment, config_document
+from hybridpg_mj.files.outdir import ResultsDir, check_out_dir
+
+
+class CallbackList:
+    """Several search callbacks called in order with each iterate (as Stable-Baselines3's)."""
+
+    def __init__(self, callbacks: Sequence[Callable[[Any], None]]):
+        self.callbacks = [c for c in callbacks if c is not None]
+
+    def __call__(self, it) -> None:
+        for c in self.callbacks:
+            c(it)
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What a finished job returns: where the results are and their summaries."""
+
+    out: Path
+    summary: dict
+    companion: dict | None = None
+    """The companion's summary (``--theory``), or None."""
+    web_url: str | None = None
+
+
+def notice(line: str) -> None:
+    """One line for the user on stderr (``hybridpg: notice: ...``)."""
+    print(f"hybridpg: notice: {line}", file=sys.stderr, flush=True)
+
+
+def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = False,
+                   progress: Callable[[Any], None] | None = None, rerun: Any = None,
+                   companion: bool = False, shortcuts: Mapping[str, Any] | None = None,
+                   on_web_url: Callable[[str], None] | None = None) -> RunOutcome:
+    """Run ``config`` of ``exp`` into ``out``; returns the summaries.
+
+    ``rerun``: an object with ``rerun``, ``rerun_connect``, ``rerun_serve`` attributes (the
+    recording flags) or None; ``companion``: also run ``exp.companion``; ``shortcuts``: the
+    flags the user gave (the companion's config may depend on them).
+    """
+    check_out_dir(out, force)
+    wants_recording = rerun is not None and (
+        getattr(rerun, "rerun", False) or getattr(rerun, "rerun_connect", None) is not None
+        or getattr(rerun, "rerun_serve", False))
+    if wants_recording and not exp.recordable:
+        raise InputError(f"{exp.name} has no Rerun recording; drop --rerun/--rerun-connect/"
+                         "--rerun-serve")
+    side = None
+    if companion:
+        if exp.companion is None:
+            raise InputError(f"{exp.name} has no companion experiment")
+        make_config = experiments.load_entry_point(exp.companion.config)
+        side = (experiments.load_entry_point(exp.companion.experiment),
+                make_config(config, dict(shortcuts or {})))
+    doc = config_document(exp, config)
+    with ResultsDir(out, force) as d:
+        recorder = None
+        if wants_recording:
+            from hybridpg_mj.record.recorders import open_recorder
+            from hybridpg_mj.record.sinks import sinks_from_args
+
+            recorder = open_recorder(exp.name, sinks_from_args(rerun, d.path), config)
+            if recorder.web_url and on_web_url is not None:
+                on_web_url(recorder.web_url)
+        for line in (exp.notices(config) if exp.notices is not None else ()):
+            notice(line)
+        res = exp.run(config, CallbackList([progress, recorder]))
+        side_res = side[0].run(side[1], None) if side is not None else None
+        summary = report.load(exp.name).write(res, d)
+        side_summary = None
+        if side_res is not None:
+            side_summary = report.load(side[0].name).write(side_res, d.sub(exp.companion.subdir))
+        if recorder is not None:
+            recorder.finish(res, summary, doc)
+    return RunOutcome(Path(out), summary, side_summary,
+                      recorder.web_url if recorder is not None else None)

@@ -1,0 +1,204 @@
+"""``hybridpg sweep FILE.toml --out DIR``: grids of experiments as independent, resumable units.
+
+(About 550 lines: the file schema, its validation, the unit plan, the directory protocol and
+the command are one contract read top to bottom; the backends and the maps are apart.)
+
+The sweep file (TOML; JSON also read) is a list of experiments, each a preset plus fixed
+settings plus a grid::
+
+    [[experiment]]
+    kind = "pendulum"              # a registered experiment: pendulum, synthetic
+    name = "eta-r"                 # optional label (default: "<kind>-<index>")
+    plant = "cartpole"             # any other key is a config field (as in config.json) ...
+    preset = "default"             # ... except preset, the starting config (default "default")
+    runs = 4
+    seed = 3
+    set = { "search.M" = 8 }       # dotted config keys, fixed for every grid point
+    grid = { "search.eta" = [5e-4, 1e-3], "search.r" = [1e-3, 1e-2] }
+
+``grid`` is the Cartesian product of its keys in the order written, the last varying fastest;
+no ``grid`` means one point.  Top-level keys: ``experiment`` (required) and ``description``.
+Every point is resolved to a full config and validated before anything is written; an error
+is one line naming the experiment, the point and the key (exit status 2).
+
+**Units.** A work unit is one experiment x one grid point: one config, run whole (both
+methods, all its ``runs``) by the experiment's pure ``run``.  A grid over ``seed`` is how a
+sweep gets more seeds; runs are not split further, because a run's randomness is keyed by
+``(seed, method, run index)`` but the summary's quantiles need every run of a seed, and the
+model-free starting gains of a pendulum seed are one sequential draw.  A unit's result is a
+function of its config alone (not of the backend, the worker count or the rollout threads), so
+any schedule gives the same ``summary.json`` (tested: 1 vs 2 workers, local vs Ray).
+
+**The directory** (written incrementally, so not swapped in whole like ``ResultsDir``)::
+
+    DIR/.hybridpg-results   marker (a directory this tool wrote)
+    DIR/sweep.toml          the sweep file, copied at start
+    DIR/manifest.json       {"status": "partial" | "complete", "plan_hash", "units", "done",
+                             "plan": [{unit, kind, name, grid, overrides, sample_budget}]}
+    DIR/units/<unit>.json   one per finished unit, written atomically (tmp + fsync + rename)
+    DIR/summary.json        when complete: one entry per grid point (its grid values, every
+                            override from the preset, the experiment's summary)
+    DIR/timing.json         when complete: wall times, env-steps, backend (machine dependent)
+
+``--resume`` reruns only units without a file; it refuses a directory whose plan (the hash of
+every unit's full config) differs from the sweep file's.  A unit file is the only record of a
+unit, and ``summary.json`` is always assembled from the unit files, so a sweep killed at any
+moment (even SIGKILL) and resumed gives the summary of an uninterrupted one.
+
+A unit whose experiment refuses its config at run time (an ``InputError``, e.g. no stabilising
+box gain found) is recorded with ``"error"`` and no summary; the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hybridpg_mj import experiments
+from hybridpg_mj.config import flatten, load_file, nest, to_dict
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.protocol import build_config
+from hybridpg_mj.jobs.units import Unit
+from hybridpg_mj.jsonio import dumps, jsonable
+
+RESERVED = ("kind", "name", "preset", "set", "grid")
+TOP_LEVEL = ("experiment", "description")
+MAX_UNITS = 100_000
+KINDS = ("pendulum", "synthetic")
+"""The experiments a sweep can run: those whose runs are searches with a summary per method."""
+
+
+# ----------------------------------------------------------------------------- the plan
+
+
+@dataclass(frozen=True)
+class Plan:
+    source: Path
+    text: str
+    units: list[Unit]
+
+    @property
+    def hash(self) -> str:
+        return _digest([[u.id, u.config] for u in self.units])
+
+    @property
+    def sample_budget(self) -> int:
+        return sum(u.sample_budget for u in self.units)
+
+
+def _digest(obj: Any) -> str:
+    text = json.dumps(jsonable(obj), sort_keys=True, allow_nan=False, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _runs_per_unit(config: Any) -> int:
+    """Runs one unit advances: both methods x runs (x ells for the synthetic family)."""
+    return 2 * config.runs * len(getattr(config, "ells", (None,)))
+
+
+def sample_budget(config: Any) -> int:
+    s = config.search
+    return _runs_per_unit(config) * s.M * s.rollouts_per_iteration * s.T
+
+
+def load_plan(path: Path) -> Plan:
+    """Read and validate a sweep file; every unit's config is resolved and validated."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise InputError(f"sweep file {path}: {err.strerror or err}") from None
+    try:
+        data = load_file(path)
+    except InputError as err:
+        raise InputError(str(err).replace("--config", "sweep file", 1)) from None
+    where = f"sweep file {path}"
+    for key in data:
+        if key not in TOP_LEVEL:
+            raise InputError(f"{where}: unknown top-level key {key!r} (known: "
+                             f"{', '.join(TOP_LEVEL)})")
+    entries = data.get("experiment")
+    if not isinstance(entries, list) or not entries \
+            or not all(isinstance(e, Mapping) for e in entries):
+        raise InputError(f"{where}: needs at least one [[experiment]] table")
+    units: list[Unit] = []
+    for i, entry in enumerate(entries):
+        at = f"{where}: experiment {i + 1}"
+        kind = entry.get("kind")
+        if not isinstance(kind, str) or kind not in KINDS:
+            raise InputError(f"{at}: kind must be one of {', '.join(KINDS)}, got "
+                             f"{kind!r}")
+        at = f"{at} ({kind})"
+        exp = experiments.load(kind)
+        preset = entry.get("preset", "default")
+        if not isinstance(preset, str) or preset not in exp.presets:
+            raise InputError(f"{at}: preset must be one of {', '.join(exp.presets)}, got "
+                             f"{preset!r}")
+        name = entry.get("name", f"{kind}-{i + 1}")
+        if not isinstance(name, str) or not name:
+            raise InputError(f"{at}: name must be a non-empty string, got {name!r}")
+        fixed = flatten({k: v for k, v in entry.items() if k not in RESERVED})
+        for key in ("set", "grid"):
+            if key in entry and not isinstance(entry[key], Mapping):
+                raise InputError(f"{at}: {key} must be a table of dotted config keys, got "
+                                 f"{entry[key]!r}")
+        for key, value in flatten(entry.get("set", {})).items():
+            if key in fixed:
+                raise InputError(f"{at}: {key} is given twice (as a key and in set)")
+            fixed[key] = value
+        grid = _grid(entry, fixed, at)
+        for j, values in enumerate(itertools.product(*grid.values())):
+            point = dict(zip(grid, values, strict=True))
+            overrides = {**fixed, **point}
+            label = f"{at}, point {j + 1} {dumps(point)}" if grid else at
+            try:
+                config = build_config(exp, preset, [nest(overrides)])
+                config.validate()
+            except InputError as err:
+                raise InputError(f"{label}: {err}") from None
+            doc = {"experiment": kind, **to_dict(config)}
+            uid = f"e{i + 1:02d}-p{j + 1:04d}-{_digest(doc)[:10]}"
+            units.append(Unit(uid, kind, i, name, j, point, overrides, doc,
+                              sample_budget(config)))
+            if len(units) > MAX_UNITS:
+                raise InputError(f"{where}: more than {MAX_UNITS} units")
+    return Plan(path, text, units)
+
+
+def _grid(entry: Mapping, fixed: Mapping, at: str) -> dict[str, list]:
+    if "grid" not in entry:
+        return {}
+    grid = flatten(entry["grid"])
+    if not grid:
+        raise InputError(f"{at}: grid is empty (leave it out for a single point)")
+    for key, values in grid.items():
+        if not isinstance(values, list):
+            raise InputError(f"{at}: grid key {key} must be a list of values, got {values!r}")
+        if not values:
+            raise InputError(f"{at}: grid key {key} has no values")
+        if key in fixed:
+            raise InputError(f"{at}: {key} is both fixed and in the grid")
+    return grid
+
+
+def format_plan(plan: Plan) -> str:
+    """``--print-plan``: one line per unit and the totals."""
+    lines = []
+    for u in plan.units:
+        grid = " ".join(f"{k}={dumps(v)}" for k, v in u.grid.items()) or "(single point)"
+        lines.append(f"{u.id}  {u.name:<16} {grid}  runs={_runs_per_unit_doc(u)}  "
+                     f"budget={u.sample_budget:,}")
+    lines.append(f"{len(plan.units)} units, sample budget {plan.sample_budget:,} "
+                 f"(search samples if no run stops early), plan {plan.hash[:12]}")
+    return "\n".join(lines)
+
+
+def _runs_per_unit_doc(u: Unit) -> int:
+    return 2 * u.config["runs"] * len(u.config.get("ells", [None]))
+
+

@@ -1,0 +1,59 @@
+"""One work unit of a sweep: one experiment at one grid point, run whole in a worker."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+
+from hybridpg_mj import experiments
+from hybridpg_mj.config import from_dict
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.jsonio import jsonable
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One experiment at one grid point: a full, validated config."""
+
+    id: str
+    kind: str
+    experiment: int
+    """Index of the experiment in the sweep file."""
+    name: str
+    point: int
+    """Index of the grid point within its experiment."""
+    grid: dict
+    """This point's grid values (dotted key -> value)."""
+    overrides: dict
+    """Every setting the file gives, grid included (dotted key -> value)."""
+    config: dict
+    """The ``config.json`` document: ``{"experiment": kind, **config}``."""
+    sample_budget: int
+    """Search samples if no run stops early (evaluation rollouts not counted)."""
+
+
+
+def execute_unit(kind: str, config: dict, threads: int | None) -> dict:
+    """Run one unit (in a worker) and return its JSON-ready record.
+
+    ``threads`` sets the rollout threads where the config leaves them to the machine (None);
+    the results do not depend on it.
+    """
+    exp = experiments.load(kind)
+    data = {k: v for k, v in config.items() if k != "experiment"}
+    if data.get("threads") is None and threads is not None:
+        data["threads"] = threads
+    cfg = from_dict(exp.config_type, data)
+    t0 = time.perf_counter()
+    try:
+        res = exp.run(cfg, None)
+        summary, error = jsonable(exp.summarise(res)), None
+        samples = int(res.search.samples[:, -1].sum())
+        eval_samples = int(res.search.eval_samples.sum())
+    except InputError as err:
+        summary, error, samples, eval_samples = None, " ".join(str(err).split()), 0, 0
+    return {"summary": summary, "error": error,
+            "timing": {"wall_s": time.perf_counter() - t0, "samples": samples,
+                       "eval_samples": eval_samples, "threads": cfg.threads,
+                       "pid": os.getpid(), "host": os.uname().nodename}}

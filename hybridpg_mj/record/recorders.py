@@ -1,0 +1,70 @@
+"""One recorder per recordable experiment, behind one shape.
+
+:func:`open_recorder` gives an object that is called with every search iterate (the live
+part: learning curves as they come) and whose ``finish(result, summary, config)`` logs what
+only the end knows and closes the recording; ``web_url`` is the served viewer's address or
+``None``.  The jobs use it without knowing which experiment it records.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from hybridpg_mj.record.sinks import RerunSinks
+
+
+class _Pendulum:
+    def __init__(self, sinks: RerunSinks, config: Any):
+        from hybridpg_mj.config import to_dict
+        from hybridpg_mj.record.pendulum import PendulumRecorder
+
+        self.live = PendulumRecorder.for_config(sinks, config, verdict=to_dict(config.verdict))
+        self.web_url = self.live.web_url
+
+    def __call__(self, it) -> None:
+        self.live(it)
+
+    def finish(self, res, summary: dict, config: dict) -> None:
+        from hybridpg_mj.experiments import pendulum as pend
+
+        self.live.finish(res, pend.run_records(res), config)
+
+
+class _Synthetic(_Pendulum):
+    def __init__(self, sinks: RerunSinks, config: Any):
+        from hybridpg_mj.config import to_dict
+        from hybridpg_mj.record.synthetic import SyntheticRecorder
+
+        self.live = SyntheticRecorder.for_config(sinks, config, verdict=to_dict(config.verdict))
+        self.web_url = self.live.web_url
+
+    def finish(self, res, summary: dict, config: dict) -> None:
+        from hybridpg_mj.experiments import synthetic as syn
+
+        self.live.finish(res, summary, config, syn.run_records(res))
+
+
+class _Landscape:
+    """A landscape has no iterates: it is recorded after the fact, into the file only."""
+
+    web_url = None
+
+    def __init__(self, sinks: RerunSinks, config: Any):
+        self.sinks = sinks
+
+    def __call__(self, it) -> None:
+        pass
+
+    def finish(self, res, summary: dict, config: dict) -> None:
+        from hybridpg_mj.record.landscape import landscape_recording
+
+        landscape_recording(res.config.example, res.result, summary, self.sinks.file)
+
+
+RECORDERS = {"pendulum": _Pendulum, "synthetic": _Synthetic, "landscape": _Landscape}
+"""Experiment name -> recorder class (the experiments whose SPEC says ``recordable``)."""
+
+
+def open_recorder(name: str, sinks: RerunSinks, config: Any):
+    """The recorder of experiment ``name`` on ``sinks``, for a run of ``config``."""
+    return RECORDERS[name](sinks, config)
