@@ -25,8 +25,8 @@ import time
 import numpy as np
 
 from hybridpg_mj.control import linearize, lqr
-from hybridpg_mj.plants.tasks import PAPER_BOX
 from hybridpg_mj.plants import make_plant
+from hybridpg_mj.plants.tasks import PAPER_BOX
 from hybridpg_mj.rollout import ClosedLoop, evaluate
 from hybridpg_mj.verdict import FAILED, STABILISING, certify, judge, plant_local_model
 

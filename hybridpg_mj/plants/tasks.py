@@ -9,7 +9,8 @@ evaluation horizon in seconds and a label.  The state is always all of the
 model's joints (named by :meth:`Plant.state_names`), measured from its equilibrium.
 
 Assets of dm_control and Gymnasium are read from the installed packages (located with
-``importlib.util.find_spec``, never copied); Gymnasium is the optional ``gym`` extra, dm_control the ``dmc`` extra.
+``importlib.util.find_spec``, never copied); Gymnasium is the optional ``gym`` extra,
+dm_control the ``dmc`` extra.
 A user MJCF (``--model PATH.xml``) gets :func:`user_card`: x0 = 0.1 on every joint
 position, 0 on the velocities; ``Q = I``, ``R = I``; the sign rule with ``s = max |K_lin|``.
 """
