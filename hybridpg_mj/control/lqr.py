@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from hybridpg_mj.errors import InputError
 
@@ -63,6 +62,8 @@ def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> LQRSoluti
     if not is_stabilizable(A, B):
         raise LQRError("(A, B) is not stabilisable: no linear gain makes A - B K stable")
     try:
+        import scipy.linalg  # here: the command line starts without loading scipy
+
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as err:
         raise LQRError(f"the discrete Riccati equation failed: {err}") from None

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridpg_mj.config import to_dict
-from hybridpg_mj.control import identify_least_squares, linearize, lqr
+from hybridpg_mj.control import LQRError, identify_least_squares, linearize, lqr
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     METHODS,
@@ -444,8 +444,6 @@ def linear_model(config: PendulumConfig, plant: Plant, A_true: np.ndarray,
 
 def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, what: str):
     """The LQR gain, or an :class:`InputError` saying which model is not stabilisable."""
-    from hybridpg_mj.control import LQRError
-
     try:
         return lqr(A, B, Q, R).K
     except LQRError as err:

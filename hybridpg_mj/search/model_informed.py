@@ -44,7 +44,6 @@ stable: the finite sums exist for any ``K``.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 MAX_HALVINGS = 30
 """The natural step is halved at most this often to keep the model's closed loop stable."""
@@ -62,6 +61,8 @@ def value_and_covariance(
     AK = A - B @ K
     if not spectral_radius(AK) < 1:
         return None
+    import scipy.linalg
+
     P = scipy.linalg.solve_discrete_lyapunov(AK.T, Q + K.T @ R @ K)
     S = scipy.linalg.solve_discrete_lyapunov(AK, Sigma0)
     return 0.5 * (P + P.T), 0.5 * (S + S.T)
@@ -82,6 +83,8 @@ def model_gradient(
 def policy_iteration(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
                      K: np.ndarray) -> np.ndarray:
     """One policy-iteration step on the model: ``(R + Bᵀ P_K B)⁻¹ Bᵀ P_K A`` (stable K)."""
+    import scipy.linalg
+
     AK = A - B @ K
     P = scipy.linalg.solve_discrete_lyapunov(AK.T, Q + K.T @ R @ K)
     return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)

@@ -18,7 +18,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 
 
 @dataclass(frozen=True)
@@ -55,6 +54,8 @@ def reference_optimum(
         with np.errstate(invalid="ignore"):  # inf − inf: a failed pair, no information
             out = (c[:d] - c[d:]) / (2 * h)
         return np.where(np.isfinite(out), out, 0.0)
+
+    import scipy.optimize
 
     res = scipy.optimize.minimize(f, K0.ravel(), jac=g, method="BFGS", options={"gtol": gtol})
     return Optimum(K=res.x.reshape(shape), cost=float(res.fun),
