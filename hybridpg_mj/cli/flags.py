@@ -12,7 +12,7 @@ import argparse
 import math
 import types
 import typing
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +62,30 @@ def int_in(lo: int, hi: int) -> Callable[[str], int]:
         return value
 
     parse.__name__ = "integer"
+    return parse
+
+
+def int_list(lo: int, hi: int) -> Callable[[str], tuple[int, ...]]:
+    """Parser of integers in ``[lo, hi]`` written ``0-4`` (a range, both ends included),
+    ``0,3,7`` or a mix (``0-2,9``)."""
+    one = int_in(lo, hi)
+
+    def parse(text: str) -> tuple[int, ...]:
+        out: list[int] = []
+        for part in text.split(","):
+            first, sep, last = part.strip().partition("-")
+            if sep and first:
+                a, b = one(first), one(last)
+                if b < a:
+                    raise argparse.ArgumentTypeError(f"empty range {part!r}")
+                if b - a >= 10_000:
+                    raise argparse.ArgumentTypeError(f"range {part!r} has more than 10000 "
+                                                     f"values")
+                out.extend(range(a, b + 1))
+            else:
+                out.append(one(part.strip()))
+        return tuple(out)
+
     return parse
 
 
@@ -143,6 +167,58 @@ def add_config_flags(p: argparse.ArgumentParser, presets: Sequence[str]) -> None
                    help="print the resolved config as JSON and exit")
 
 
+JSON_HELP = "machine-readable: one line of JSON on stdout"
+"""What ``--json`` means on every subcommand that has it."""
+
+
+def add_json_flag(p: argparse.ArgumentParser, human: str) -> None:
+    """``--json``: one line of JSON on stdout; without it the human form ``human``."""
+    p.add_argument("--json", action="store_true", help=f"{JSON_HELP} (default: {human})")
+
+
+# ----------------------------------------------------------------------------- task keys
+
+TASK_EXAMPLE = "task.q=[1,1,1,1]"
+
+
+def add_task_flags(p: argparse.ArgumentParser, keys: Mapping[str, tuple[str, str, str]]
+                   ) -> None:
+    """The task keys of a tool (``linearize``, ``cost``): ``--set KEY=VALUE`` with the
+    experiments' dotted keys, and one shortcut flag per key.  ``keys``: dotted key ->
+    (shortcut flag, help, what the default is).  Resolved by :func:`task_values`."""
+    g = p.add_argument_group("task (flags, then --set; the experiments' config keys)")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"override one task key, e.g. --set {TASK_EXAMPLE} "
+                        f"(repeatable; keys: {', '.join(keys)}; the value is JSON, null: "
+                        f"the default)")
+    for key, (flag, text, default) in keys.items():
+        g.add_argument(flag, dest=dest(flag), default=None, metavar="JSON",
+                       help=f"{text} (= --set {key}=...; default: {default})")
+
+
+def task_values(args: argparse.Namespace, keys: Mapping[str, tuple[str, str, str]]
+                ) -> dict[str, tuple[str, str] | None]:
+    """Dotted task key -> ``(name, JSON text)`` of the value given (the shortcut flag, then
+    ``--set``: later wins; name is the flag or the key, for error messages), or None (not
+    given, or ``null``: the default).  A malformed or unknown ``--set`` is an
+    :class:`~hybridpg_mj.errors.InputError` naming the key and the known ones."""
+    from hybridpg_mj.errors import InputError
+
+    values: dict[str, tuple[str, str] | None] = {}
+    for key, (flag, *_) in keys.items():
+        text = getattr(args, dest(flag))
+        values[key] = (flag, text) if text is not None else None
+    for item in args.set:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. {TASK_EXAMPLE}")
+        if key not in keys:
+            raise InputError(f"unknown config key {key} (known: {', '.join(keys)})")
+        values[key] = None if raw.strip() == "null" else (key, raw)
+    return values
+
+
 # ----------------------------------------------------------------------------- shortcuts
 
 
@@ -185,6 +261,9 @@ def add_shortcut(p: argparse.ArgumentParser, s, config_type: type, default_confi
         parse, metavar = int_in(lo, hi), "N"
     elif base is float:
         parse, metavar = number, "X"
+    elif typing.get_origin(base) is tuple and typing.get_args(base)[0] is int:
+        lo, hi = s.bounds or (-(2**63), 2**63 - 1)
+        parse, metavar = int_list(lo, hi), "LIST"
     else:
         parse = str
     default = value_at(default_config, s.key)

@@ -44,11 +44,24 @@ def parse_matrix(text: str, name: str, shape: tuple[int, ...]) -> np.ndarray:
     return value
 
 
-def _weights(args: argparse.Namespace, n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
+WEIGHTS = {"task.q": ("--q", "diagonal of Q as a JSON list", "ones"),
+           "task.r": ("--r", "diagonal of R as a JSON list", "ones")}
+"""The task keys of ``linearize`` (and of ``cost``, with ``task.x0``): dotted key ->
+(shortcut flag, help, default), as in the experiments' ``TaskConfig``."""
+COST_TASK = {"task.x0": ("--x0", "initial state as a JSON list, in the order of the "
+                                 "plant's state names",
+                         f"the plant's card, hybridpg plants; cartpole {PAPER_X0}"),
+             **WEIGHTS}
+
+
+def _weights(given: dict, n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Q and R of the resolved task keys ``given`` (:func:`flags.task_values`)."""
     from hybridpg_mj.control import check_weights
 
-    q = parse_matrix(args.q, "--q", (n,)) if args.q else np.ones(n)
-    r = parse_matrix(args.r, "--r", (p,)) if args.r else np.ones(p)
+    q = parse_matrix(given["task.q"][1], given["task.q"][0], (n,)) if given["task.q"] \
+        else np.ones(n)
+    r = parse_matrix(given["task.r"][1], given["task.r"][0], (p,)) if given["task.r"] \
+        else np.ones(p)
     return check_weights(np.diag(q), np.diag(r), n, p)
 
 
@@ -85,8 +98,9 @@ MAX_T = 1_000_000
 def cmd_linearize(args: argparse.Namespace) -> int:
     from hybridpg_mj.control import linearize, lqr
 
+    given = flags.task_values(args, WEIGHTS)
     plant = _plant(args)
-    Q, R = _weights(args, plant.n, plant.p)
+    Q, R = _weights(given, plant.n, plant.p)
     A, B = linearize(plant)
     sol = lqr(A, B, Q, R)
     out = {"plant": plant.name, "dt": plant.dt, "A": A, "B": B, "K_lin": sol.K, "P": sol.P,
@@ -104,14 +118,17 @@ def cmd_cost(args: argparse.Namespace) -> int:
     from hybridpg_mj.plants.tasks import default_x0
     from hybridpg_mj.verdict import VerdictConfig, fixed_windows, judge, plant_local_model
 
+    given = flags.task_values(args, COST_TASK)
     plant = _plant(args)
     card = _card(args)
     K = parse_matrix(args.K, "--K", (plant.p, plant.n))
-    x0 = (parse_matrix(args.x0, "--x0", (plant.n,)) if args.x0
+    x0 = (parse_matrix(given["task.x0"][1], given["task.x0"][0], (plant.n,))
+          if given["task.x0"]
           else np.array(card.x0 if card.x0 is not None else default_x0(plant)))
     if not np.linalg.norm(x0) > 0:
-        raise InputError("--x0 must not be the equilibrium (all zeros)")
-    Q, R = _weights(args, plant.n, plant.p)
+        raise InputError(f"{given['task.x0'][0] if given['task.x0'] else 'x0'} is the "
+                         f"equilibrium (all zeros): there is nothing to control")
+    Q, R = _weights(given, plant.n, plant.p)
     horizon = (args.T * plant.dt if args.T is not None
                else args.horizon if args.horizon is not None else card.horizon_s)
     if args.T is not None and args.T * plant.dt > MAX_T * plant.dt:
@@ -135,7 +152,7 @@ def cmd_cost(args: argparse.Namespace) -> int:
            "fixed_window": {"T_s": horizon, "tol": args.tol,
                             "x_T_over_x_0": float(fw.ratio[0, 0]),
                             "stabilised": bool(fw.stabilised(args.tol)[0, 0])}}
-    print(dumps(out))
+    print(dumps(out, indent=None if args.json else 2))
     return 0
 
 
@@ -188,56 +205,60 @@ def cmd_plants(args: argparse.Namespace) -> int:
 def _add_plant(p: argparse.ArgumentParser) -> None:
     from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
 
-    g = p.add_argument_group("plant")
-    g.add_argument("--plant", default=DEFAULT_PLANT, choices=list(PLANTS),
-                   help="registered plant (hybridpg plants)")
+    g = p.add_argument_group("plant (--plant, or --model FILE, or --plant with --mjcf FILE)")
+    g.add_argument("--plant", default=DEFAULT_PLANT, choices=list(PLANTS), metavar="PLANT",
+                   help=f"registered plant and its task card (hybridpg plants); one of: "
+                        f"{', '.join(PLANTS)}")
     g.add_argument("--model", default=None, metavar="FILE",
-                   help="any MJCF file: state = all hinge/slide joints (overrides --plant)")
+                   help="any MJCF file, with a generic card: state = all its hinge/slide "
+                        "joints, x0 and horizon the defaults; replaces --plant (as the "
+                        "experiments' --model) (default: none, the --plant card)")
     g.add_argument("--mjcf", default=None, metavar="FILE",
-                   help="another MJCF file for the plant's card (the card's joint names)")
-    g.add_argument("--integrator", default=None, choices=INTEGRATORS,
-                   help="integrator used instead of RK4 (default: Euler)")
-
-
-def _add_weights(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--q", metavar="JSON", help="diagonal of Q as a JSON list (default: ones)")
-    p.add_argument("--r", metavar="JSON", help="diagonal of R as a JSON list (default: ones)")
+                   help="the --plant card (its joint names, x0, horizon) on another MJCF "
+                        "file, e.g. an edited copy; MuJoCo plants only; linearize and cost "
+                        "only: the experiments take --model (default: the card's own file)")
+    g.add_argument("--integrator", default=None, choices=INTEGRATORS, metavar="INTEGRATOR",
+                   help=f"MuJoCo integrator replacing the file's: its RK4 always (default: "
+                        f"Euler), any other when given; one of: {', '.join(INTEGRATORS)}")
 
 
 def register_linearize(sub, name: str, help: str) -> None:
-    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
-    _add_plant(p)
-    _add_weights(p)
-    p.add_argument("--json", action="store_true", help="one-line JSON (default: indented)")
+    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter,
+                       epilog="Prints {plant, dt, A, B, K_lin, P, spectral_radius}.")
+    flags.add_json_flag(p, "indented JSON")
     p.add_argument("--describe", action="store_true",
                    help="also the state and input names and the equilibrium")
+    _add_plant(p)
+    flags.add_task_flags(p, WEIGHTS)
     p.set_defaults(func=cmd_linearize)
 
 
 def register_cost(sub, name: str, help: str) -> None:
-    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
-    _add_plant(p)
+    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter,
+                       epilog="Prints {cost, stabilised, outcome, spectral_radius, decided_s, "
+                              "horizon_s, max_horizon_s, fixed_window}.")
     p.add_argument("--K", required=True, metavar="JSON",
-                   help="gain as a JSON nested list, shape (p, n)")
-    p.add_argument("--x0", metavar="JSON",
-                   help=f"initial state as a JSON list (default: the plant's card; cartpole "
-                        f"{PAPER_X0})")
-    p.add_argument("--T", type=flags.int_in(1, MAX_T), default=None, metavar="STEPS",
-                   help="horizon of the cost in steps; overrides --horizon")
-    p.add_argument("--horizon", type=flags.seconds, default=None, metavar="S",
+                   help="the gain as a JSON nested list of shape (p, n), e.g. linearize's "
+                        "K_lin (required)")
+    flags.add_json_flag(p, "indented JSON")
+    _add_plant(p)
+    flags.add_task_flags(p, COST_TASK)
+    g = p.add_argument_group("horizon")
+    g.add_argument("--T", type=flags.int_in(1, MAX_T), default=None, metavar="N",
+                   help=f"horizon of the cost in control steps (at most {MAX_T}); overrides "
+                        f"--horizon (default: none, --horizon's)")
+    g.add_argument("--horizon", type=flags.seconds, default=None, metavar="S",
                    help="horizon of the cost in seconds (default: the task card's)")
-    p.add_argument("--max-horizon", type=flags.seconds, default=400.0, metavar="S",
+    g.add_argument("--max-horizon", type=flags.seconds, default=400.0, metavar="S",
                    help="cap in seconds of the verdict's automatic extension")
-    p.add_argument("--tol", type=flags.fraction, default=1e-3,
-                   help="tolerance of the fixed-window rule |x_T| <= tol |x_0|")
-    _add_weights(p)
-    p.add_argument("--json", action="store_true", help="JSON output (the only format)")
+    g.add_argument("--tol", type=flags.fraction, default=1e-3, metavar="X",
+                   help="tolerance in (0, 1) of the fixed-window rule |x_T| <= tol |x_0|")
     p.set_defaults(func=cmd_cost)
 
 
 def register_plants(sub, name: str, help: str) -> None:
     p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
-    p.add_argument("--json", action="store_true", help="one-line JSON (default: text)")
+    flags.add_json_flag(p, "text, four lines per card and one per preset setting")
     p.set_defaults(func=cmd_plants)
 
 
@@ -246,10 +267,10 @@ def register_bench(sub, name: str, help: str) -> None:
 
     p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
     p.add_argument("--batch", type=flags.int_in(1, 1_000_000), default=512, metavar="N",
-                   help="closed loops simulated at once")
+                   help="closed loops simulated at once, in [1, 1000000]")
     p.add_argument("--steps", type=flags.int_in(1, 10_000_000), default=1000, metavar="N",
-                   help="steps of each loop")
+                   help="steps of each loop, in [1, 10000000]")
     p.add_argument("--threads", type=flags.int_in(1, MAX_THREADS), default=2, metavar="N",
-                   help="rollout threads")
-    p.add_argument("--json", action="store_true", help="one-line JSON (default: text)")
+                   help=f"rollout threads, in [1, {MAX_THREADS}]")
+    flags.add_json_flag(p, "text, one key: value per line")
     p.set_defaults(func=cmd_bench)

@@ -187,12 +187,16 @@ def _grid(entry: Mapping, fixed: Mapping, at: str) -> dict[str, list]:
 
 
 def format_plan(plan: Plan) -> str:
-    """``--print-plan``: one line per unit and the totals."""
+    """``--print-plan``: one line per unit and the totals.  A unit's runs read as its config
+    says (``runs=4 per method``, synthetic: ``per method x 3 ells``), then the total of
+    both methods."""
     lines = []
     for u in plan.units:
         grid = " ".join(f"{k}={dumps(v)}" for k, v in u.grid.items()) or "(single point)"
-        lines.append(f"{u.id}  {u.name:<16} {grid}  runs={_runs_per_unit_doc(u)}  "
-                     f"budget={u.sample_budget:,}")
+        ells = u.config.get("ells")
+        per = "" if ells is None else f" x {len(ells)} ell{'s' if len(ells) != 1 else ''}"
+        lines.append(f"{u.id}  {u.name:<16} {grid}  runs={u.config['runs']} per method{per} "
+                     f"({_runs_per_unit_doc(u)} in all)  budget={u.sample_budget:,}")
     lines.append(f"{len(plan.units)} units, sample budget {plan.sample_budget:,} "
                  f"(search samples if no run stops early), plan {plan.hash[:12]}")
     return "\n".join(lines)
