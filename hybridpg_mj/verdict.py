@@ -32,10 +32,18 @@ the set is invariant and every trajectory in it converges at least at that rate.
 bound on ``g`` is measured, not proved (hence the safety factor, 4 by default).
 
 **The horizon.**  The cost ``C(K)`` is the plain sum over ``horizon_s`` (the first chunk).
-A loop that is not decided at the end of a chunk is simulated for another ``chunk_s``,
-up to ``max_horizon_s``, while ``‖x‖_P`` keeps shrinking by at least ``min_contraction``
-per chunk; when it stops shrinking the loop ``fell``; at the cap it is ``slow``.  All
-horizons are in seconds, converted with the plant's time step.
+A loop that is not decided at the end of a chunk is simulated for another ``chunk_s``, up
+to ``max_horizon_s``.  ``fell`` needs evidence: ``‖x‖_P`` is a Lyapunov function of the
+linearised loop, so a loop that is being drawn into the equilibrium has a shrinking
+*envelope* (the largest ``‖x‖_P`` over a chunk, sampled at :data:`PIECES` points of it).
+The first chunk is a transient allowance (saturation and the nonlinearity may first raise
+``‖x‖_P``: a loop is never called ``fell`` on its first chunk); from the second chunk on, a
+loop whose envelope is not at least ``min_contraction`` below the previous chunk's has
+settled elsewhere (the pole hanging, a limit cycle, a drift) and ``fell``; a loop still
+undecided at the cap is ``slow``.  Without any extension (``max_horizon_s < horizon_s +
+chunk_s``) the only evidence is ``x_T`` against ``x_0``: ``‖x_T‖_P`` must be
+``min_contraction`` below ``‖x_0‖_P``.  All horizons are in seconds, converted with the
+plant's time step.
 """
 
 from __future__ import annotations
@@ -150,14 +158,40 @@ def measure_remainder(
     return LocalModel(A=A, B=B, radii=np.asarray(radii, float), gamma=gamma)
 
 
-def plant_local_model(plant: Plant, A: np.ndarray, B: np.ndarray, rng: np.random.Generator,
+def remainder_directions() -> np.random.Generator:
+    """The generator of the remainder measurement's directions: a constant of the benchmark
+    (``SeedSequence(0, spawn_key=(3,))``), so that ``γ(s)``, the certificate and with them
+    every verdict are properties of the plant, never of an experiment's ``--seed``."""
+    return np.random.default_rng(np.random.SeedSequence(0, spawn_key=(3,)))
+
+
+_MODELS: dict[tuple, LocalModel] = {}
+"""Measured local models by plant (description, linearisation, safety); a few at most."""
+
+
+def plant_local_model(plant: Plant, A: np.ndarray, B: np.ndarray,
+                      rng: np.random.Generator | None = None,
                       safety: float = 4.0) -> LocalModel:
-    """:func:`measure_remainder` of one plant, whose linearisation is ``(A, B)``."""
+    """:func:`measure_remainder` of one plant, whose linearisation is ``(A, B)``.
+
+    Without ``rng`` the directions are :func:`remainder_directions` and the result is
+    cached per plant (its description, ``(A, B)`` and ``safety``); an explicit ``rng`` is
+    for tests that vary the directions."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+
     def step(ids: np.ndarray, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         return plant.step(X, U)
 
-    return measure_remainder(step, np.asarray(A)[None], np.asarray(B)[None], rng,
-                             safety=safety)
+    if rng is not None:
+        return measure_remainder(step, A[None], B[None], rng, safety=safety)
+    key = (type(plant).__name__, repr(sorted(plant.describe().items())), A.tobytes(),
+           B.tobytes(), float(safety))
+    if key not in _MODELS:
+        if len(_MODELS) >= 16:
+            _MODELS.pop(next(iter(_MODELS)))
+        _MODELS[key] = measure_remainder(step, A[None], B[None], remainder_directions(),
+                                         safety=safety)
+    return _MODELS[key]
 
 
 # ----------------------------------------------------------------------------- certificate
@@ -264,14 +298,15 @@ def judge(plant: Plant, model: LocalModel, systems: np.ndarray, K: np.ndarray, x
     T, W, chunks = config.steps(plant.dt)
     cert = certify(model, systems, K)
     loop = ClosedLoop(plant, K, x0, Q, R, threads=threads, bound=config.bound)
-    loop.run(T)
+    v0 = cert.norm(loop.x0)
+    envelope = _run_chunk(loop, cert, T, None, accumulate=True, start=v0)
     with np.errstate(over="ignore", invalid="ignore"):
         truncated = np.where(loop.diverged, np.inf, loop.cost)
         ratio = np.where(loop.diverged, np.inf,
                          np.linalg.norm(loop.x, axis=1) / np.linalg.norm(loop.x0, axis=1))
     code = np.full(b, -1)
     decided_t = np.zeros(b, dtype=np.int64)
-    v_prev = cert.norm(loop.x0)
+    previous = envelope
     for k in range(chunks + 1):
         undecided = code < 0
         div = undecided & loop.diverged
@@ -282,8 +317,13 @@ def judge(plant: Plant, model: LocalModel, systems: np.ndarray, K: np.ndarray, x
         v = cert.norm(loop.x)
         conv = undecided & (v <= cert.level)
         code[conv] = SEVERITY["converged"]
-        stuck = undecided & ~conv & ~(v <= (1.0 - config.min_contraction) * v_prev)
-        code[stuck] = SEVERITY["fell"]
+        if k >= 1:  # the first chunk is the transient allowance
+            contracting = envelope <= (1.0 - config.min_contraction) * previous
+        elif chunks == 0:  # no extension allowed: the only evidence is x_T against x_0
+            contracting = v <= (1.0 - config.min_contraction) * v0
+        else:
+            contracting = np.ones(b, dtype=bool)
+        code[undecided & ~conv & ~contracting] = SEVERITY["fell"]
         decided_t[(code >= 0) & (decided_t == 0)] = loop.t[(code >= 0) & (decided_t == 0)]
         undecided = code < 0
         if not undecided.any():
@@ -292,13 +332,32 @@ def judge(plant: Plant, model: LocalModel, systems: np.ndarray, K: np.ndarray, x
             code[undecided] = SEVERITY["slow"]
             decided_t[undecided] = loop.t[undecided]
             break
-        v_prev = v
-        loop.run(W, undecided, accumulate=False)
+        previous = envelope
+        envelope = _run_chunk(loop, cert, W, undecided, accumulate=False, start=v)
     outcome = np.array(OUTCOMES, dtype=object)[code].astype(str)
     failed = np.isin(outcome, list(FAILED))
     return Judgement(outcome=outcome, cost=np.where(failed, np.inf, truncated),
                      truncated=truncated, rho=cert.rho, decided_s=decided_t * plant.dt,
                      samples=loop.t.copy(), ratio=ratio)
+
+
+PIECES = 10
+"""Each chunk is simulated in this many pieces; ``‖x‖_P`` at their ends is its envelope."""
+
+
+def _run_chunk(loop: ClosedLoop, cert: Certificate, steps: int, rows: np.ndarray | None, *,
+               accumulate: bool, start: np.ndarray) -> np.ndarray:
+    """Advance ``rows`` by ``steps`` transitions; return ``(b,)`` the chunk's envelope, the
+    largest ``‖x‖_P`` at its start (``start``) and at the ends of its :data:`PIECES` pieces
+    (the same arithmetic as one call: the pieces only add samples of the norm)."""
+    envelope = np.array(start, dtype=float)
+    bounds = np.linspace(0, steps, min(PIECES, steps) + 1).round().astype(int)
+    for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        loop.run(int(hi - lo), rows, accumulate=accumulate,
+                 final_term=i == len(bounds) - 2)
+        with np.errstate(over="ignore", invalid="ignore"):
+            envelope = np.fmax(envelope, cert.norm(loop.x))
+    return envelope
 
 
 def worst(outcomes: np.ndarray, axis: int = -1) -> np.ndarray:

@@ -38,7 +38,9 @@ from hybridpg_mj.experiments.common import (
     check_run_settings,
     quantile,
 )
-from hybridpg_mj.experiments.pendulum import (
+from hybridpg_mj.experiments.pendulum import run_generator
+from hybridpg_mj.experiments.protocol import SEARCH_SHORTCUTS, Experiment, identifier
+from hybridpg_mj.experiments.task import (
     PLANT_SHORTCUTS,
     PRESETS,
     SysIdConfig,
@@ -48,12 +50,10 @@ from hybridpg_mj.experiments.pendulum import (
     plant_name,
     plant_notices,
     plant_settings,
-    remainder_generator,
     resolve_task,
-    run_generator,
     sample_box_gains,
+    search_for,
 )
-from hybridpg_mj.experiments.protocol import SEARCH_SHORTCUTS, Experiment, identifier
 from hybridpg_mj.plants import ModelError
 from hybridpg_mj.plants.model_error import FACTORS
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
@@ -190,7 +190,7 @@ def run_mismatch(config: MismatchConfig,
     A_true, B_true = linearize(plant)
     tk, k_fd = resolve_task(config, plant, A_true, B_true)
     Q, R = tk.Q, tk.R
-    model = plant_local_model(plant, A_true, B_true, remainder_generator(config.seed),
+    model = plant_local_model(plant, A_true, B_true,
                               safety=config.verdict.safety)
     judge_problem = Problem.shared(plant, Q, R, tk.x0, 1, model, threads=config.threads,
                                    verdict=config.verdict)
@@ -269,7 +269,7 @@ def run_mismatch(config: MismatchConfig,
                       linear_model=(np.stack(lin_A), np.stack(lin_B)))
     rngs = [run_generator(config.seed, "hybrid", j) for _ in searched for j in range(runs)]
     rngs += [run_generator(config.seed, "model_free", j) for j in range(runs)]
-    result = policy_search(problem, K0, config.search, rngs, progress)
+    result = policy_search(problem, K0, search_for(config.search, plant), rngs, progress)
     offset = np.array([points[p].id_samples if p >= 0 else 0 for p in run_point])
     if offset.any():
         result = dataclasses.replace(result, samples=result.samples + offset[:, None])

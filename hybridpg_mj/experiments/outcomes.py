@@ -90,3 +90,47 @@ def along_run_sensitivity(ratio: np.ndarray, failed_at: np.ndarray, final_cost: 
                      "improvement_median": median(imp[select]),
                      "undetermined": int(undetermined[select].sum())})
     return rows
+
+
+# ----------------------------------------------------------------------------- intervals
+
+Z95 = 1.959963984540054
+"""The standard normal's 97.5 % quantile."""
+BOOTSTRAP = 2000
+"""Resamples of a bootstrap interval."""
+
+
+def wilson(successes: int, trials: int, z: float = Z95) -> list[float]:
+    """Wilson's 95 % score interval ``[lo, hi]`` of a proportion (``[0, 1]`` for no trials)."""
+    if trials == 0:
+        return [0.0, 1.0]
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * np.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)  # exact ends, not rounded ones
+    hi = 1.0 if successes == trials else min(1.0, centre + half)
+    return [float(lo), float(hi)]
+
+
+def bootstrap_median(values: np.ndarray, rng: np.random.Generator,
+                     resamples: int = BOOTSTRAP) -> list[float]:
+    """Percentile-bootstrap 95 % interval ``[lo, hi]`` of the median (medians and interval
+    ends are values of actual runs, no interpolation, so ``±inf`` stay what they are)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return [float("nan"), float("nan")]
+    idx = rng.integers(0, values.size, (resamples, values.size))
+    meds = np.quantile(values[idx], 0.5, axis=1, method="inverted_cdf")
+    return [float(np.quantile(meds, 0.025, method="inverted_cdf")),
+            float(np.quantile(meds, 0.975, method="inverted_cdf"))]
+
+
+def rate_intervals(stabilised: np.ndarray, outcomes: np.ndarray) -> dict:
+    """Wilson intervals of the stabilised rate, the certified rate and every outcome class's
+    share, over the runs given (``(r,)`` bool and str arrays)."""
+    n = int(np.size(stabilised))
+    outcomes = np.asarray(outcomes)
+    return {"stabilised_rate": wilson(int(np.sum(stabilised)), n),
+            "certified_rate": wilson(int(np.sum(outcomes == "converged")), n),
+            "outcomes": {name: wilson(int(np.sum(outcomes == name)), n) for name in OUTCOMES}}

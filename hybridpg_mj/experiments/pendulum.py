@@ -1,10 +1,6 @@
 """The cart-pole experiment of the paper's Section 4.2 (Figure 4): hybrid vs model-free,
 on any plant with a task card (``--plant``) or any MJCF file (``--model``).
 
-(About 600 lines: the presets, the task/model-error/identification sub-configs, the run
-and the metrics of Figure 4 are one experiment; its report is ``pendulum_report.py``.
-Splitting the config from the metrics is the next clean-up.)
-
 Both methods run Algorithm 1 with the same search settings on the same plant:
 
 * hybrid: ``K_0 = K_lin``, the LQR gain of a linear model: the true plant's
@@ -21,8 +17,10 @@ Both methods run Algorithm 1 with the same search settings on the same plant:
 The state is the deviation from the plant's equilibrium and the verdict always uses the
 true plant's linearisation there.
 
-``run_pendulum`` is pure (it reports progress through a callback); ``write_pendulum``
-writes the results directory.  ``K*`` is the best known optimum of the exact cost: BFGS
+``run_pendulum`` is pure (it reports progress through a callback); its report
+(:mod:`hybridpg_mj.report.pendulum`) writes the results directory; what it shares with the
+other plant experiments (presets, task, plant, model-free box) is
+:mod:`hybridpg_mj.experiments.task`.  ``K*`` is the best known optimum of the exact cost: BFGS
 from ``K_lin`` (and, where it stops short, from ``s · K_lin`` for ``config.k_star_scales``),
 then from the best final gain of the runs
 if that is lower (:mod:`hybridpg_mj.search.reference`).
@@ -33,16 +31,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from hybridpg_mj.config import to_dict
-from hybridpg_mj.control import LQRError, identify_least_squares, linearize, lqr
+from hybridpg_mj.control import linearize
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     METHODS,
@@ -56,9 +52,11 @@ from hybridpg_mj.experiments.common import (
 from hybridpg_mj.experiments.outcomes import (
     WINDOWS_S,
     along_run_sensitivity,
+    bootstrap_median,
     fixed_window_sensitivity,
     hybrid_better_fraction,
     outcome_counts,
+    rate_intervals,
 )
 from hybridpg_mj.experiments.protocol import (
     MAX_THREADS,
@@ -67,8 +65,26 @@ from hybridpg_mj.experiments.protocol import (
     Shortcut,
     identifier,
 )
-from hybridpg_mj.plants import ModelError, Plant, TaskCard, task, user_card
-from hybridpg_mj.plants.tasks import default_x0, relative_box, sign_box
+from hybridpg_mj.experiments.task import (
+    LINEAR_MODEL,
+    LINEAR_MODELS,
+    PLANT_SHORTCUTS,
+    PRESETS,
+    SysIdConfig,
+    Task,
+    TaskConfig,
+    build_plant,
+    default_search,
+    linear_model,
+    lqr_gain,
+    plant_name,
+    plant_notices,
+    plant_settings,
+    resolve_task,
+    sample_box_gains,
+    search_for,
+)
+from hybridpg_mj.plants import ModelError, Plant
 from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
 from hybridpg_mj.search.reference import Optimum, best_known, multistart
 from hybridpg_mj.verdict import (
@@ -78,112 +94,6 @@ from hybridpg_mj.verdict import (
     fixed_windows,
     plant_local_model,
 )
-
-
-def paper_search() -> SearchConfig:
-    """The paper's settings: one-point estimator, η = 0.01, r = 0.001, T = 2000, J = 3, M = 500."""
-    return SearchConfig(estimator="one_point", step="fixed", eta=0.01, r=0.001, J=3, T=2000,
-                        M=500)
-
-
-def default_search() -> SearchConfig:
-    """Our measured choice (README, "Presets"): two-point estimator on a random orthogonal
-    frame (J = d = 4), heavy-ball momentum, a 0.1 trust region on each step, T = 600."""
-    return SearchConfig(estimator="two_point", step="momentum", eta=1e-3, beta=0.9, r=0.01,
-                        J=4, orthogonal=True, T=600, M=120, max_step=0.1)
-
-
-def plain_search() -> SearchConfig:
-    """Algorithm 1's plain fixed step with the default's estimator: the baseline step rule."""
-    return SearchConfig(estimator="two_point", step="fixed", eta=2e-3, r=0.01, J=4,
-                        orthogonal=True, T=600, M=300, max_step=0.05)
-
-
-def budget_search() -> SearchConfig:
-    """The default's search at the paper's horizon T = 2000 and budget (M = 187 iterations
-    of 8 rollouts: 2.99 M samples per run, the paper's 500 x 3 x 2000 = 3 M)."""
-    return dataclasses.replace(default_search(), T=2000, M=187)
-
-
-def natural_search() -> SearchConfig:
-    """Model-informed (issue 12): the default's two-point frame (J = d = 4, T = 600) with the
-    linear model as control variate and the model's Gauss–Newton step (size 1/2)."""
-    return SearchConfig(estimator="model_cv", step="natural", eta=1e-3, r=0.01, J=4,
-                        orthogonal=True, T=600, M=30)
-
-
-def natural_finite_search() -> SearchConfig:
-    """``natural`` with the Gauss–Newton metric summed over the rollout horizon (t ≤ T)."""
-    return dataclasses.replace(natural_search(), gn_finite=True)
-
-
-PRESETS: dict[str, Callable[[], SearchConfig]] = {
-    "paper": paper_search, "default": default_search, "plain": plain_search,
-    "budget": budget_search, "natural": natural_search,
-    "natural-finite": natural_finite_search}
-
-
-LINEAR_MODELS = ("fd", "lstsq", "nominal")
-
-
-@dataclass(frozen=True)
-class TaskConfig:
-    """Overrides of the plant's task card (``null``: the card's value; ``hybridpg plants``)."""
-
-    x0: tuple[float, ...] | None = None
-    """The Dirac initial distribution's state, the deviation from the equilibrium, in the
-    order of the plant's state names (cartpole: [y, φ, ẏ, φ̇] in m, rad, m/s, rad/s)."""
-    q: tuple[float, ...] | None = None
-    """Diagonal of Q (card: ones)."""
-    r: tuple[float, ...] | None = None
-    """Diagonal of R (card: ones)."""
-    box: tuple[tuple[float, float], ...] | None = None
-    """Model-free initial gains: uniform per gain entry (p·n intervals)."""
-    box_scale: float | None = None
-    """Scale s of the sign rule: entry i from [0, s] if K_lin,i ≥ 0 else [−s, 0] (used when
-    ``box`` is null and the card has no explicit box, or when this is set)."""
-    box_relative: float | None = None
-    """Factor f of the relative rule: entry i between 0 and f · K_lin,i (when set and
-    ``box``, ``box_scale`` are null)."""
-
-    def validate(self) -> None:
-        for name in ("x0", "q", "r"):
-            v = getattr(self, name)
-            if v is not None and not all(math.isfinite(e) for e in v):
-                raise InputError(f"task.{name} has non-finite entries: {list(v)}")
-        if self.x0 is not None and not any(self.x0):
-            raise InputError("task.x0 is the equilibrium (all zeros): there is nothing to "
-                             "control")
-        if (self.q is not None and min(self.q, default=0) < 0) or (
-                self.r is not None and min(self.r, default=1) <= 0):
-            raise InputError("task.q must be >= 0 and task.r > 0 (diagonals of Q and R)")
-        for lo, hi in self.box or ():
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise InputError(f"task.box interval [{lo}, {hi}] is empty or not finite")
-        for name in ("box_scale", "box_relative"):
-            v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v > 0):
-                raise InputError(f"task.{name} must be finite and > 0, got {v}")
-
-
-@dataclass(frozen=True)
-class SysIdConfig:
-    """Least-squares identification (``linear_model = "lstsq"``)."""
-
-    samples: int = 200
-    """One-step transitions near the equilibrium (counted in each hybrid run's samples)."""
-    scale: float = 1e-3
-    """Standard deviation of the excitation: states and inputs ``N(0, scale²)``."""
-    noise: float = 0.0
-    """Standard deviation of Gaussian noise added to each measured next state."""
-
-    def validate(self) -> None:
-        if not 1 <= self.samples <= 10_000_000:
-            raise InputError(f"sysid.samples must be in [1, 1e7], got {self.samples}")
-        if not (math.isfinite(self.scale) and self.scale > 0):
-            raise InputError(f"sysid.scale must be finite and > 0, got {self.scale}")
-        if not (math.isfinite(self.noise) and self.noise >= 0):
-            raise InputError(f"sysid.noise must be finite and >= 0, got {self.noise}")
 
 
 @dataclass(frozen=True)
@@ -204,6 +114,9 @@ class PendulumConfig:
     """Runs per method."""
     seed: int = 0
     """Root of every generator (``numpy.random.SeedSequence``)."""
+    seeds: tuple[int, ...] | None = None
+    """Several roots run into one result, ``runs`` runs per method each (the pooled rates
+    and per-seed ones in the summary); null: ``seed`` alone."""
     task: TaskConfig = TaskConfig()
     """x0, Q, R and the model-free box (null fields: the plant's task card)."""
     linear_model: str = "fd"
@@ -238,6 +151,10 @@ class PendulumConfig:
         from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
 
         check_run_settings(self.runs, self.seed, self.search)
+        if self.seeds is not None:
+            if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+                raise InputError(f"seeds must be distinct integers >= 0 (and not empty), got "
+                                 f"{list(self.seeds)}")
         self.verdict.validate()
         if self.model is None and self.plant not in PLANTS:
             raise InputError(f"plant must be one of {', '.join(PLANTS)}, got {self.plant!r}")
@@ -264,80 +181,13 @@ class PendulumConfig:
         if self.threads is not None and not 1 <= self.threads <= MAX_THREADS:
             raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
         n = len(self.task.x0) if self.task.x0 is not None else 6
-        check_memory("pendulum", 2 * self.runs, self.search.M, n * len(self.task.r or (1,)))
+        check_memory("pendulum", 2 * self.runs * len(self.root_seeds), self.search.M,
+                     n * len(self.task.r or (1,)))
 
-
-def plant_card(config) -> TaskCard:
-    """The task card of a config's plant (a user MJCF's generic card for ``model``)."""
-    return user_card(config.model) if config.model else task(config.plant)
-
-
-def plant_settings(config) -> dict:
-    """The config overrides the config's plant needs under its preset (its task card's
-    :func:`~hybridpg_mj.plants.tasks.card_overrides`; none for an unknown plant, which
-    ``validate`` reports)."""
-    from hybridpg_mj.plants import TASKS
-    from hybridpg_mj.plants.tasks import card_overrides
-
-    if config.model is None and config.plant not in TASKS:
-        return {}
-    return card_overrides(plant_card(config), config.preset)
-
-
-def build_plant(config, model_error: ModelError | None = None) -> Plant:
-    """The true plant of a config (with ``model_error``: the nominal model of it)."""
-    return plant_card(config).build(integrator=config.integrator, model_error=model_error)
-
-
-@dataclass(frozen=True)
-class Task:
-    """The task a run solved: the card with the config's overrides, resolved."""
-
-    x0: np.ndarray
-    Q: np.ndarray
-    R: np.ndarray
-    box: tuple[tuple[float, float], ...]
-    state: list[str]
-    label: str
-
-    def record(self) -> dict:
-        return {"label": self.label, "state": self.state, "x0": self.x0,
-                "q": np.diag(self.Q), "r": np.diag(self.R), "box": [list(b) for b in self.box]}
-
-
-def resolve_task(config, plant: Plant, A: np.ndarray, B: np.ndarray
-                 ) -> tuple[Task, np.ndarray]:
-    """x0, Q, R, box of ``config`` on ``plant`` and ``K_fd``, the LQR gain of the true
-    plant's linearisation ``(A, B)`` (the box rule uses its signs, so that the model-free
-    starts do not depend on the linear model of the hybrid)."""
-    card, t = plant_card(config), config.task
-    x0 = t.x0 if t.x0 is not None else (card.x0 if card.x0 is not None
-                                        else default_x0(plant))
-    q = t.q if t.q is not None else (card.q or (1.0,) * plant.n)
-    r = t.r if t.r is not None else (card.r or (1.0,) * plant.p)
-    name = config.model or config.plant
-    for key, v, k in (("x0", x0, plant.n), ("q", q, plant.n), ("r", r, plant.p)):
-        if len(v) != k:
-            raise InputError(f"task.{key} has {len(v)} entries; plant {name} has n = "
-                             f"{plant.n}, p = {plant.p} (state: {', '.join(plant.state_names())})")
-    k_fd = lqr_gain(A, B, np.diag(q), np.diag(r), f"plant {name}")
-    if t.box is not None:
-        box = tuple(tuple(b) for b in t.box)
-    elif t.box_scale is not None:
-        box = sign_box(k_fd, t.box_scale)
-    elif t.box_relative is not None:
-        box = relative_box(k_fd, t.box_relative)
-    elif card.box is not None:
-        box = card.box
-    elif card.box_relative is not None:
-        box = relative_box(k_fd, card.box_relative)
-    else:
-        box = sign_box(k_fd, card.box_scale or float(np.abs(k_fd).max()))
-    if len(box) != plant.n * plant.p:
-        raise InputError(f"task.box has {len(box)} intervals; K has p·n = {plant.n * plant.p}"
-                         f" entries")
-    return Task(x0=np.array(x0, float), Q=np.diag(q), R=np.diag(r), box=box,
-                state=plant.state_names(), label=card.label), k_fd
+    @property
+    def root_seeds(self) -> tuple[int, ...]:
+        """The root seeds this config runs: ``seeds``, or ``(seed,)``."""
+        return tuple(self.seeds) if self.seeds is not None else (self.seed,)
 
 
 def preset_config(name: str) -> PendulumConfig:
@@ -370,6 +220,8 @@ class PendulumResult:
     search: SearchResult
     windows: FixedWindows
     """The fixed-window rule on every run's final gain (the sensitivity table)."""
+    run_seed: np.ndarray
+    """``(runs,)`` the root seed of each run."""
     wall_time: dict
     k_fd: np.ndarray | None = None
     """The LQR gain of the true plant's linearisation (= ``k_lin`` for ``fd``)."""
@@ -383,71 +235,9 @@ def spawn_key(method: str, run: int) -> tuple[int, int, int]:
     return (1, METHODS.index(method), run)
 
 
-def remainder_generator(seed: int) -> np.random.Generator:
-    """The generator of the remainder measurement's directions, ``spawn_key (3,)``."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(3,)))
-
-
 def run_generator(seed: int, method: str, run: int) -> np.random.Generator:
     """The generator of run ``run`` of ``method``: ``SeedSequence(seed, spawn_key)``."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=spawn_key(method, run)))
-
-
-def sample_box_gains(
-    problem: Problem, box, count: int, rng: np.random.Generator, batch: int, max_draws: int
-) -> tuple[np.ndarray, int, int]:
-    """``count`` gains ``(count, p, n)`` from ``box`` judged ``converged`` from the problem's x0.
-
-    Candidates are drawn ``batch`` at a time; returns the first ``count`` accepted, the
-    number drawn and the number accepted (acceptance rate = accepted / drawn).
-    """
-    lo, hi = np.array(box, dtype=float).T
-    p, n = problem.R.shape[0], problem.Q.shape[0]
-    found: list[np.ndarray] = []
-    draws = accepted = 0
-    while accepted < count:
-        if draws >= max_draws:
-            raise InputError(f"only {accepted} of {count} box gains stabilised in {draws} draws"
-                             f" (set task.box or task.box_scale)")
-        K = rng.uniform(lo, hi, (batch, len(lo))).reshape(batch, p, n)
-        draws += batch
-        # ρ(A − B K) ≥ 1 is "unstable" whatever the rollout shows: judge only the others
-        # (the same verdicts; a saturating plant keeps unstable loops bounded for the
-        # whole horizon, which would cost 100 s of simulation each)
-        A, B = problem.model.A[0], problem.model.B[0]
-        stable = np.abs(np.linalg.eigvals(A[None] - B[None] @ K)).max(axis=1) < 1
-        ok = np.zeros(batch, dtype=bool)
-        idx = np.flatnonzero(stable)
-        if idx.size:
-            ok[idx] = problem.judge(np.zeros(idx.size, dtype=int), K[idx]).outcome == "converged"
-        found.append(K[ok])
-        accepted += int(ok.sum())
-    return np.concatenate(found)[:count], draws, accepted
-
-
-def linear_model(config: PendulumConfig, plant: Plant, A_true: np.ndarray,
-                 B_true: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """``(A, B, samples)``: the linear model K_lin comes from, and the plant samples it cost."""
-    from hybridpg_mj.control import linearize as lin
-
-    if config.linear_model == "fd":
-        return A_true, B_true, 0
-    if config.linear_model == "lstsq":
-        s = config.sysid
-        rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2,)))
-        A, B = identify_least_squares(plant, rng, samples=s.samples, scale=s.scale,
-                                      noise=s.noise)
-        return A, B, s.samples
-    A, B = lin(build_plant(config, config.model_error))
-    return A, B, 0
-
-
-def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, what: str):
-    """The LQR gain, or an :class:`InputError` saying which model is not stabilisable."""
-    try:
-        return lqr(A, B, Q, R).K
-    except LQRError as err:
-        raise InputError(f"{what}: {err}") from None
 
 
 def run_pendulum(
@@ -461,13 +251,13 @@ def run_pendulum(
     A_true, B_true = linearize(plant)  # the verdict always uses the true plant's
     tk, k_fd = resolve_task(config, plant, A_true, B_true)
     Q, R = tk.Q, tk.R
-    s = config.search
+    s = search_for(config.search, plant)
     A, B, id_samples = linear_model(config, plant, A_true, B_true)
     k_lin = lqr_gain(A, B, Q, R, f"the {config.linear_model} linear model of {name}")
-    runs = config.runs
-    model = plant_local_model(plant, A_true, B_true, remainder_generator(config.seed),
-                              safety=config.verdict.safety)
-    problem = Problem.shared(plant, Q, R, tk.x0, 2 * runs, model,
+    runs, seeds = config.runs, config.root_seeds
+    block = runs * len(seeds)  # runs per method, seed-major within a method
+    model = plant_local_model(plant, A_true, B_true, safety=config.verdict.safety)
+    problem = Problem.shared(plant, Q, R, tk.x0, 2 * block, model,
                              threads=config.threads, verdict=config.verdict,
                              linear_model=(A[None], B[None]))
 
@@ -482,26 +272,33 @@ def run_pendulum(
                          config.k_star_scales, always=config.k_star_always)
     t_ref = time.perf_counter()
 
-    init_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(0,)))
-    K_mf, draws, accepted = sample_box_gains(problem, tk.box, runs, init_rng,
-                                             config.init_batch, config.max_init_draws)
+    K_mf, draws, accepted = [], 0, 0
+    for seed in seeds:  # each root's model-free starts: one sequential draw of its own
+        init_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,)))
+        K, d, a = sample_box_gains(problem, tk.box, runs, init_rng, config.init_batch,
+                                   config.max_init_draws)
+        K_mf.append(K)
+        draws, accepted = draws + d, accepted + a
     t_init = time.perf_counter()
 
-    K0 = np.concatenate([np.repeat(k_lin[None], runs, axis=0), K_mf])
-    rngs = [run_generator(config.seed, method, j) for method in METHODS for j in range(runs)]
+    K0 = np.concatenate([np.repeat(k_lin[None], block, axis=0), *K_mf])
+    run_seed = np.array([seed for _ in METHODS for seed in seeds for _ in range(runs)])
+    rngs = [run_generator(seed, method, j)
+            for method in METHODS for seed in seeds for j in range(runs)]
     result = policy_search(problem, K0, s, rngs, progress)
     # K* is the best known optimum: BFGS again from a final gain that beats it
     optimum = best_known(exact, optimum, result.K[:, -1], result.cost[:, -1], "the final gain "
                          "of run")
     if id_samples:
-        offset = np.where(np.arange(2 * runs) < runs, id_samples, 0)
+        offset = np.where(np.arange(2 * block) < block, id_samples, 0)
         result = dataclasses.replace(result, samples=result.samples + offset[:, None])
     t_end = time.perf_counter()
     windows = final_windows(plant, config, tk, result.K[:, -1])
     return PendulumResult(
         config=config, plant=plant.describe(), task=tk, A=A, B=B, k_lin=k_lin, c_lin=c_lin,
         model=model, optimum=optimum, init_accepted=accepted, init_draws=draws,
-        methods=[METHODS[0]] * runs + [METHODS[1]] * runs, search=result, windows=windows,
+        methods=[METHODS[0]] * block + [METHODS[1]] * block, search=result, windows=windows,
+        run_seed=run_seed,
         wall_time={"reference_s": t_ref - t_start, "init_s": t_init - t_ref,
                    "search_s": t_end - t_init, "total_s": t_end - t_start},
         k_fd=k_fd, id_samples=id_samples,
@@ -534,7 +331,7 @@ def run_records(res: PendulumResult) -> list[dict]:
         records.append({
             "method": method,
             "run": i,
-            "seed": cfg.seed,
+            "seed": int(res.run_seed[i]),
             "spawn_key": list(spawn_key(method, i % cfg.runs)),
             "K_initial": sr.K[i, 0],
             "K_final": K_final,
@@ -565,6 +362,9 @@ def summary(res: PendulumResult) -> dict:
     methods = {}
     labels = np.array(res.methods)
     fw = res.windows
+    seeds = cfg.root_seeds
+    # the bootstrap's resamples: a constant of the result (its first root, spawn_key (4,))
+    boot = np.random.default_rng(np.random.SeedSequence(seeds[0], spawn_key=(4,)))
     for method in METHODS:
         sel = labels == method
         methods[method] = {
@@ -581,6 +381,13 @@ def summary(res: PendulumResult) -> dict:
             "samples_median": quantile(sr.samples[sel, -1], 0.5),
             "samples_to_98pct_median": quantile(s98[sel], 0.5),
             "runs": int(sel.sum()),
+            "intervals": {
+                **rate_intervals(sr.stabilised[sel], sr.outcome[sel, -1]),
+                "improvement_median": bootstrap_median(imp[sel], boot),
+                "samples_median": bootstrap_median(sr.samples[sel, -1], boot),
+                "samples_to_98pct_median": bootstrap_median(s98[sel], boot)},
+            "per_seed": {str(seed): per_seed(sr, imp, s98, sel & (res.run_seed == seed))
+                         for seed in seeds},
         }
     return {
         "plant": cfg.model or cfg.plant,
@@ -590,6 +397,7 @@ def summary(res: PendulumResult) -> dict:
         "identification_samples": res.id_samples,
         "runs": cfg.runs,
         "seed": cfg.seed,
+        "seeds": list(seeds),
         "c_lin": res.c_lin,
         "c_star": res.optimum.cost,
         "k_lin": res.k_lin,
@@ -603,6 +411,14 @@ def summary(res: PendulumResult) -> dict:
                                                          imp[labels == METHODS[1]]),
         "verdict": dataclasses.asdict(cfg.verdict),
     }
+
+
+def per_seed(sr: SearchResult, imp: np.ndarray, s98: np.ndarray, sel: np.ndarray) -> dict:
+    """The headline numbers of the runs ``sel`` (one root seed of one method)."""
+    return {"runs": int(sel.sum()), "stabilised_rate": float(sr.stabilised[sel].mean()),
+            "certified_rate": float((sr.outcome[sel, -1] == "converged").mean()),
+            "improvement_median": quantile(imp[sel], 0.5),
+            "samples_to_98pct_median": quantile(s98[sel], 0.5)}
 
 
 def final_windows(plant: Plant, config: PendulumConfig, tk: Task,
@@ -646,47 +462,12 @@ def timing(res: PendulumResult) -> dict:
 # ----------------------------------------------------------------------------- the spec
 
 
-def _plants() -> list[str]:
-    from hybridpg_mj.plants import PLANTS
-
-    return list(PLANTS)
-
-
-def _integrators() -> list[str]:
-    from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
-
-    return list(INTEGRATORS)
-
-
-PLANT_SHORTCUTS = (
-    Shortcut("--plant", "plant", "registered plant (hybridpg plants)", choices=_plants),
-    Shortcut("--model", "model", "a user MJCF file (overrides --plant)", file=True),
-    Shortcut("--integrator", "integrator", "integrator used instead of RK4 (default: Euler)",
-             choices=_integrators),
-)
-"""The plant flags of every experiment on a plant."""
-LINEAR_MODEL = Shortcut("--linear-model", "linear_model",
-                        "(A, B) for K_lin: finite differences, least squares, or a wrong "
-                        "(nominal) model", choices=lambda: list(LINEAR_MODELS))
-
-
-def plant_name(config) -> str:
-    """The plant part of a default output name: the registered plant, or the user MJCF
-    file's stem made a plain name."""
-    if config.model:
-        return re.sub(r"[^A-Za-z0-9_.+-]", "_", Path(config.model).stem).lstrip(".") or "model"
-    return identifier(config.plant, "plant")
-
-
-def plant_notices(config) -> list[str]:
-    """What the user should know about the plant before the run (integrator switched)."""
-    return list(build_plant(config).notices)
-
-
 SPEC = Experiment(
     name="pendulum", help="Figure 4: hybrid vs model-free on a pendulum plant",
     config_type=PendulumConfig, presets=CONFIG_PRESETS, run=run_pendulum, summarise=summary,
     out_name=lambda c: f"pendulum-{plant_name(c)}-{identifier(c.preset, 'preset')}",
     iterations=lambda c: c.search.M,
-    shortcuts=(*PLANT_SHORTCUTS, LINEAR_MODEL, *SEARCH_SHORTCUTS),
+    shortcuts=(*PLANT_SHORTCUTS, LINEAR_MODEL, *SEARCH_SHORTCUTS,
+               Shortcut("--seeds", "seeds", "several root seeds into one result, e.g. 0-4 or "
+                        "0,3,7 (replaces --seed)", bounds=(0, 2**63 - 1))),
     plant_settings=plant_settings, notices=plant_notices, recordable=True)

@@ -46,12 +46,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hybridpg_mj.control import lqr
-from hybridpg_mj.experiments import synthetic as syn
+from hybridpg_mj.experiments import family as syn
+from hybridpg_mj.experiments import synthetic
 from hybridpg_mj.experiments.common import quantile
 from hybridpg_mj.experiments.protocol import Experiment
 from hybridpg_mj.plants.analytic import paper_synthetic_f
 from hybridpg_mj.search import SearchConfig, policy_search
-from hybridpg_mj.verdict import VerdictConfig
+from hybridpg_mj.search.newton import reference_optima
+from hybridpg_mj.verdict import VerdictConfig, remainder_directions
 
 
 def spectral_norm(M: np.ndarray) -> float:
@@ -342,11 +344,11 @@ def empirical_threshold(config: ThresholdConfig = ThresholdConfig(),
     S = systems.size
     ids = np.arange(S)
     k_lin = syn.lqr_gains(systems)
-    model = syn.local_model(family, syn.remainder_generator(cfg.seed), cfg.verdict.safety)
+    model = syn.local_model(family, remainder_directions(), cfg.verdict.safety)
     problem = syn.system_problem(systems, model, cfg.verdict)
     c_lin = problem.exact_cost(ids, k_lin)
-    opt = syn.reference_optima(problem, k_lin)
-    opt0 = syn.reference_optima(problem, np.zeros_like(k_lin))
+    opt = reference_optima(problem, k_lin)
+    opt0 = reference_optima(problem, np.zeros_like(k_lin))
     Q, R = syn.weights()
     rngs = [syn.run_generator(cfg.seed, 0, int(systems.ell_index[i]), int(systems.repeat[i]))
             for i in ids]
@@ -434,7 +436,7 @@ def threshold_summary(res: ThresholdResult) -> dict:
     }
 
 
-def companion_config(config: syn.SyntheticConfig, shortcuts: dict) -> ThresholdConfig:
+def companion_config(config: synthetic.SyntheticConfig, shortcuts: dict) -> ThresholdConfig:
     """``--theory``: Theorem 1's threshold on 20 fixed systems (5 when ``runs`` < 20), the
     run's seed, and the run's ``--iterations`` if given."""
     search = threshold_search()

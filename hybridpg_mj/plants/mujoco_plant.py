@@ -324,6 +324,11 @@ class MujocoPlant(Plant):
                 raise InputError(f"{where}: no keyframe named {key!r} (keyframes: "
                                  f"{', '.join(names) or 'none'})")
             guess = m.key(key).qpos.copy()
+        elif m.nkey:
+            names = ", ".join(m.key(k).name or f"#{k}" for k in range(m.nkey))
+            self.notices.append(f"{where} has keyframes ({names}) but none named "
+                                f"{EQUILIBRIUM_KEY!r}: the equilibrium is sought from qpos0 (set "
+                                f"task.keyframe=NAME to start from one)")
         self.keyframe = keyframe
         qpos_eq, ctrl_eq, shift = find_equilibrium(m, guess, self.ctrl_ids, where)
         self.qpos_eq = qpos_eq

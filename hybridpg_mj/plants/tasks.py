@@ -12,7 +12,10 @@ Assets of dm_control and Gymnasium are read from the installed packages (located
 ``importlib.util.find_spec``, never copied); Gymnasium is the optional ``gym`` extra,
 dm_control the ``dmc`` extra.
 A user MJCF (``--model PATH.xml``) gets :func:`user_card`: x0 = 0.1 on every joint
-position, 0 on the velocities; ``Q = I``, ``R = I``; the sign rule with ``s = max |K_lin|``.
+position, 0 on the velocities; ``Q = I``, ``R = I``; the relative box (between 0 and
+2 K_lin per entry, as the built-in 6-state cards); with a preset other than ``paper`` the
+search horizon in seconds and ``J = n · p``
+(:func:`hybridpg_mj.experiments.task.user_model_search`).
 """
 
 from __future__ import annotations
@@ -237,8 +240,9 @@ def user_card(path: str | Path) -> TaskCard:
     """The card of a user's MJCF file: every joint, the defaults of :func:`default_x0`."""
     path = Path(path)
     source = MjcfSource(lambda: path, str(path))
-    return TaskCard(path.stem, f"user model {path.name}", source, x0=None,
-                    notes="user MJCF: all hinge/slide joints, all actuators")
+    return TaskCard(path.stem, f"user model {path.name}", source, x0=None, box_relative=2.0,
+                    notes="user MJCF: all hinge/slide joints, all actuators; model-free box "
+                          "between 0 and 2 K_lin per entry")
 
 
 def task(name: str) -> TaskCard:

@@ -16,7 +16,12 @@ from hybridpg_mj.record.sinks import RerunSinks
 class _Pendulum:
     def __init__(self, sinks: RerunSinks, config: Any):
         from hybridpg_mj.config import to_dict
+        from hybridpg_mj.errors import InputError
         from hybridpg_mj.record.pendulum import PendulumRecorder
+
+        if len(config.root_seeds) > 1:
+            raise InputError("--rerun records one root seed; drop --seeds (or run each seed "
+                             "with --seed S --rerun)")
 
         self.live = PendulumRecorder.for_config(sinks, config, verdict=to_dict(config.verdict))
         self.web_url = self.live.web_url

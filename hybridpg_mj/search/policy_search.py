@@ -22,6 +22,8 @@ gradient estimate is not finite (a perturbed rollout diverged); it then stops.  
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -56,7 +58,11 @@ class SearchConfig:
     J: int = 3
     """Directions per iteration (one rollout each for one_point, two for the others)."""
     T: int = 2000
-    """Rollout horizon: Σ_{t=0}^{T}, T transitions per rollout."""
+    """Rollout horizon in steps: Σ_{t=0}^{T}, T transitions per rollout (ignored when
+    ``horizon_s`` is set)."""
+    horizon_s: float | None = None
+    """Rollout horizon in seconds, like every other horizon: ``T = round(horizon_s / dt)``
+    with the plant's step (:meth:`for_step`); null: ``T`` steps."""
     M: int = 500
     """Iterations."""
     orthogonal: bool = False
@@ -91,6 +97,20 @@ class SearchConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.top < 0 or self.top > self.J:
             raise ValueError(f"top must be in [0, J], got {self.top}")
+        if self.horizon_s is not None and not (math.isfinite(self.horizon_s)
+                                               and self.horizon_s > 0):
+            raise ValueError(f"horizon_s must be finite and > 0 seconds (or null), got "
+                             f"{self.horizon_s}")
+
+    def for_step(self, dt: float) -> SearchConfig:
+        """This config on a plant with step ``dt`` (s): ``T`` from ``horizon_s`` if set."""
+        if self.horizon_s is None:
+            return self
+        T = round(self.horizon_s / dt)
+        if T < 1:
+            raise ValueError(f"horizon_s = {self.horizon_s:g} s is shorter than one step of "
+                             f"{dt:g} s")
+        return dataclasses.replace(self, T=T)
 
     @property
     def rollouts_per_iteration(self) -> int:

@@ -1,0 +1,329 @@
+"""What every experiment on a plant shares: the search presets, the task (x0, Q, R, the
+model-free box) resolved from the plant's card and the config's overrides, the plant
+itself, the linear model K_lin comes from, the model-free starting gains, and the plant
+flags.  Used by the pendulum (Figure 4) and the mismatch experiments.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hybridpg_mj.control import LQRError, identify_least_squares, lqr
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.protocol import Shortcut, identifier
+from hybridpg_mj.plants import ModelError, Plant, TaskCard, task, user_card
+from hybridpg_mj.plants.tasks import default_x0, relative_box, sign_box
+from hybridpg_mj.search import Problem, SearchConfig
+
+
+def paper_search() -> SearchConfig:
+    """The paper's settings: one-point estimator, η = 0.01, r = 0.001, T = 2000, J = 3, M = 500."""
+    return SearchConfig(estimator="one_point", step="fixed", eta=0.01, r=0.001, J=3, T=2000,
+                        M=500)
+
+
+def default_search() -> SearchConfig:
+    """Our measured choice (README, "Presets"): two-point estimator on a random orthogonal
+    frame (J = d = 4), heavy-ball momentum, a 0.1 trust region on each step, T = 600."""
+    return SearchConfig(estimator="two_point", step="momentum", eta=1e-3, beta=0.9, r=0.01,
+                        J=4, orthogonal=True, T=600, M=120, max_step=0.1)
+
+
+def plain_search() -> SearchConfig:
+    """Algorithm 1's plain fixed step with the default's estimator: the baseline step rule."""
+    return SearchConfig(estimator="two_point", step="fixed", eta=2e-3, r=0.01, J=4,
+                        orthogonal=True, T=600, M=300, max_step=0.05)
+
+
+def budget_search() -> SearchConfig:
+    """The default's search at the paper's horizon T = 2000 and budget (M = 187 iterations
+    of 8 rollouts: 2.99 M samples per run, the paper's 500 x 3 x 2000 = 3 M)."""
+    return dataclasses.replace(default_search(), T=2000, M=187)
+
+
+def natural_search() -> SearchConfig:
+    """Model-informed (issue 12): the default's two-point frame (J = d = 4, T = 600) with the
+    linear model as control variate and the model's Gauss–Newton step (size 1/2)."""
+    return SearchConfig(estimator="model_cv", step="natural", eta=1e-3, r=0.01, J=4,
+                        orthogonal=True, T=600, M=30)
+
+
+def natural_finite_search() -> SearchConfig:
+    """``natural`` with the Gauss–Newton metric summed over the rollout horizon (t ≤ T)."""
+    return dataclasses.replace(natural_search(), gn_finite=True)
+
+
+PRESETS: dict[str, Callable[[], SearchConfig]] = {
+    "paper": paper_search, "default": default_search, "plain": plain_search,
+    "budget": budget_search, "natural": natural_search,
+    "natural-finite": natural_finite_search}
+
+
+LINEAR_MODELS = ("fd", "lstsq", "nominal")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Overrides of the plant's task card (``null``: the card's value; ``hybridpg plants``)."""
+
+    x0: tuple[float, ...] | None = None
+    """The Dirac initial distribution's state, the deviation from the equilibrium, in the
+    order of the plant's state names (cartpole: [y, φ, ẏ, φ̇] in m, rad, m/s, rad/s)."""
+    q: tuple[float, ...] | None = None
+    """Diagonal of Q (card: ones)."""
+    r: tuple[float, ...] | None = None
+    """Diagonal of R (card: ones)."""
+    box: tuple[tuple[float, float], ...] | None = None
+    """Model-free initial gains: uniform per gain entry (p·n intervals)."""
+    box_scale: float | None = None
+    """Scale s of the sign rule: entry i from [0, s] if K_lin,i ≥ 0 else [−s, 0] (used when
+    ``box`` is null and the card has no explicit box, or when this is set)."""
+    box_relative: float | None = None
+    """Factor f of the relative rule: entry i between 0 and f · K_lin,i (when set and
+    ``box``, ``box_scale`` are null)."""
+    keyframe: str | None = None
+    """MuJoCo plants: the keyframe whose qpos is the equilibrium guess (null: the one named
+    "equilibrium" if the model has it, else qpos0)."""
+
+    def validate(self) -> None:
+        for name in ("x0", "q", "r"):
+            v = getattr(self, name)
+            if v is not None and not all(math.isfinite(e) for e in v):
+                raise InputError(f"task.{name} has non-finite entries: {list(v)}")
+        if self.x0 is not None and not any(self.x0):
+            raise InputError("task.x0 is the equilibrium (all zeros): there is nothing to "
+                             "control")
+        if (self.q is not None and min(self.q, default=0) < 0) or (
+                self.r is not None and min(self.r, default=1) <= 0):
+            raise InputError("task.q must be >= 0 and task.r > 0 (diagonals of Q and R)")
+        for lo, hi in self.box or ():
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise InputError(f"task.box interval [{lo}, {hi}] is empty or not finite")
+        for name in ("box_scale", "box_relative"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise InputError(f"task.{name} must be finite and > 0, got {v}")
+
+
+@dataclass(frozen=True)
+class SysIdConfig:
+    """Least-squares identification (``linear_model = "lstsq"``)."""
+
+    samples: int = 200
+    """One-step transitions near the equilibrium (counted in each hybrid run's samples)."""
+    scale: float = 1e-3
+    """Standard deviation of the excitation: states and inputs ``N(0, scale²)``."""
+    noise: float = 0.0
+    """Standard deviation of Gaussian noise added to each measured next state."""
+
+    def validate(self) -> None:
+        if not 1 <= self.samples <= 10_000_000:
+            raise InputError(f"sysid.samples must be in [1, 1e7], got {self.samples}")
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise InputError(f"sysid.scale must be finite and > 0, got {self.scale}")
+        if not (math.isfinite(self.noise) and self.noise >= 0):
+            raise InputError(f"sysid.noise must be finite and >= 0, got {self.noise}")
+
+
+def plant_card(config) -> TaskCard:
+    """The task card of a config's plant (a user MJCF's generic card for ``model``)."""
+    return user_card(config.model) if config.model else task(config.plant)
+
+
+def plant_settings(config) -> dict:
+    """The config overrides the config's plant needs under its preset (its task card's
+    :func:`~hybridpg_mj.plants.tasks.card_overrides`; none for an unknown plant, which
+    ``validate`` reports)."""
+    from hybridpg_mj.plants import TASKS
+    from hybridpg_mj.plants.tasks import card_overrides
+
+    if config.model is None and config.plant not in TASKS:
+        return {}
+    out = card_overrides(plant_card(config), config.preset)
+    if config.model is not None and config.preset in PRESETS and config.preset != "paper":
+        out["search"] = {**user_model_search(config), **out.get("search", {})}
+    return out
+
+
+PRESET_STEP_S = 0.05
+"""The step (s) of the cart-pole the presets' horizons ``T`` were chosen on."""
+
+
+def user_model_search(config) -> dict:
+    """Search settings a user MJCF model gets from its size (``--model``): the preset's
+    horizon in seconds (``T`` steps of the cart-pole's 0.05 s, whatever the model's step)
+    and, for a preset that draws a full orthogonal frame, ``J = n · p`` directions."""
+    preset = PRESETS[config.preset]()
+    out: dict = {"horizon_s": preset.T * PRESET_STEP_S}
+    if preset.orthogonal:
+        plant = plant_card(config).build(integrator=config.integrator)
+        out["J"] = plant.n * plant.p
+    return out
+
+
+def build_plant(config, model_error: ModelError | None = None) -> Plant:
+    """The true plant of a config (with ``model_error``: the nominal model of it)."""
+    return plant_card(config).build(integrator=config.integrator, model_error=model_error,
+                                    keyframe=config.task.keyframe)
+
+
+@dataclass(frozen=True)
+class Task:
+    """The task a run solved: the card with the config's overrides, resolved."""
+
+    x0: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    box: tuple[tuple[float, float], ...]
+    state: list[str]
+    label: str
+
+    def record(self) -> dict:
+        return {"label": self.label, "state": self.state, "x0": self.x0,
+                "q": np.diag(self.Q), "r": np.diag(self.R), "box": [list(b) for b in self.box]}
+
+
+def resolve_task(config, plant: Plant, A: np.ndarray, B: np.ndarray
+                 ) -> tuple[Task, np.ndarray]:
+    """x0, Q, R, box of ``config`` on ``plant`` and ``K_fd``, the LQR gain of the true
+    plant's linearisation ``(A, B)`` (the box rule uses its signs, so that the model-free
+    starts do not depend on the linear model of the hybrid)."""
+    card, t = plant_card(config), config.task
+    x0 = t.x0 if t.x0 is not None else (card.x0 if card.x0 is not None
+                                        else default_x0(plant))
+    q = t.q if t.q is not None else (card.q or (1.0,) * plant.n)
+    r = t.r if t.r is not None else (card.r or (1.0,) * plant.p)
+    name = config.model or config.plant
+    for key, v, k in (("x0", x0, plant.n), ("q", q, plant.n), ("r", r, plant.p)):
+        if len(v) != k:
+            raise InputError(f"task.{key} has {len(v)} entries; plant {name} has n = "
+                             f"{plant.n}, p = {plant.p} (state: {', '.join(plant.state_names())})")
+    k_fd = lqr_gain(A, B, np.diag(q), np.diag(r), f"plant {name}")
+    if t.box is not None:
+        box = tuple(tuple(b) for b in t.box)
+    elif t.box_scale is not None:
+        box = sign_box(k_fd, t.box_scale)
+    elif t.box_relative is not None:
+        box = relative_box(k_fd, t.box_relative)
+    elif card.box is not None:
+        box = card.box
+    elif card.box_relative is not None:
+        box = relative_box(k_fd, card.box_relative)
+    else:
+        box = sign_box(k_fd, card.box_scale or float(np.abs(k_fd).max()))
+    if len(box) != plant.n * plant.p:
+        raise InputError(f"task.box has {len(box)} intervals; K has p·n = {plant.n * plant.p}"
+                         f" entries")
+    return Task(x0=np.array(x0, float), Q=np.diag(q), R=np.diag(r), box=box,
+                state=plant.state_names(), label=card.label), k_fd
+
+
+def sample_box_gains(
+    problem: Problem, box, count: int, rng: np.random.Generator, batch: int, max_draws: int
+) -> tuple[np.ndarray, int, int]:
+    """``count`` gains ``(count, p, n)`` from ``box`` judged ``converged`` from the problem's x0.
+
+    Candidates are drawn ``batch`` at a time; returns the first ``count`` accepted, the
+    number drawn and the number accepted (acceptance rate = accepted / drawn).
+    """
+    lo, hi = np.array(box, dtype=float).T
+    p, n = problem.R.shape[0], problem.Q.shape[0]
+    found: list[np.ndarray] = []
+    draws = accepted = 0
+    while accepted < count:
+        if draws >= max_draws:
+            raise InputError(f"only {accepted} of {count} box gains stabilised in {draws} draws"
+                             f" (set task.box or task.box_scale)")
+        K = rng.uniform(lo, hi, (batch, len(lo))).reshape(batch, p, n)
+        draws += batch
+        # ρ(A − B K) ≥ 1 is "unstable" whatever the rollout shows: judge only the others
+        # (the same verdicts; a saturating plant keeps unstable loops bounded for the
+        # whole horizon, which would cost 100 s of simulation each)
+        A, B = problem.model.A[0], problem.model.B[0]
+        stable = np.abs(np.linalg.eigvals(A[None] - B[None] @ K)).max(axis=1) < 1
+        ok = np.zeros(batch, dtype=bool)
+        idx = np.flatnonzero(stable)
+        if idx.size:
+            ok[idx] = problem.judge(np.zeros(idx.size, dtype=int), K[idx]).outcome == "converged"
+        found.append(K[ok])
+        accepted += int(ok.sum())
+    return np.concatenate(found)[:count], draws, accepted
+
+
+def linear_model(config, plant: Plant, A_true: np.ndarray,
+                 B_true: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(A, B, samples)``: the linear model K_lin comes from, and the plant samples it cost."""
+    from hybridpg_mj.control import linearize as lin
+
+    if config.linear_model == "fd":
+        return A_true, B_true, 0
+    if config.linear_model == "lstsq":
+        s = config.sysid
+        rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2,)))
+        A, B = identify_least_squares(plant, rng, samples=s.samples, scale=s.scale,
+                                      noise=s.noise)
+        return A, B, s.samples
+    A, B = lin(build_plant(config, config.model_error))
+    return A, B, 0
+
+
+def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, what: str):
+    """The LQR gain, or an :class:`InputError` saying which model is not stabilisable."""
+    try:
+        return lqr(A, B, Q, R).K
+    except LQRError as err:
+        raise InputError(f"{what}: {err}") from None
+
+
+def _plants() -> list[str]:
+    from hybridpg_mj.plants import PLANTS
+
+    return list(PLANTS)
+
+
+def _integrators() -> list[str]:
+    from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
+
+    return list(INTEGRATORS)
+
+
+PLANT_SHORTCUTS = (
+    Shortcut("--plant", "plant", "registered plant (hybridpg plants)", choices=_plants),
+    Shortcut("--model", "model", "a user MJCF file (overrides --plant)", file=True),
+    Shortcut("--integrator", "integrator", "integrator used instead of RK4 (default: Euler)",
+             choices=_integrators),
+)
+"""The plant flags of every experiment on a plant."""
+
+
+LINEAR_MODEL = Shortcut("--linear-model", "linear_model",
+                        "(A, B) for K_lin: finite differences, least squares, or a wrong "
+                        "(nominal) model", choices=lambda: list(LINEAR_MODELS))
+
+
+def plant_name(config) -> str:
+    """The plant part of a default output name: the registered plant, or the user MJCF
+    file's stem made a plain name."""
+    if config.model:
+        return re.sub(r"[^A-Za-z0-9_.+-]", "_", Path(config.model).stem).lstrip(".") or "model"
+    return identifier(config.plant, "plant")
+
+
+def plant_notices(config) -> list[str]:
+    """What the user should know about the plant before the run (integrator switched)."""
+    return list(build_plant(config).notices)
+
+
+def search_for(search: SearchConfig, plant: Plant) -> SearchConfig:
+    """The search settings on ``plant``: ``T`` from ``search.horizon_s`` and its step."""
+    try:
+        return search.for_step(plant.dt)
+    except ValueError as err:
+        raise InputError(f"search.{err}") from None
