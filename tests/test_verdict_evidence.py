@@ -131,3 +131,20 @@ def test_the_verdict_does_not_depend_on_the_seed():
     jb = judge(plant, b.model, np.zeros(len(K), dtype=int), K, b.task.x0, b.task.Q,
                b.task.R, cfg.verdict)
     assert list(ja.outcome) == list(jb.outcome) and np.array_equal(ja.cost, jb.cost)
+
+
+def test_cost_and_the_experiments_judge_a_gain_the_same_way(cartpole, capsys):
+    """``hybridpg cost`` splits the horizon as the experiments do (the card's verdict)."""
+    import json
+
+    from hybridpg_mj.cli import main
+
+    plant, A, B, model = cartpole
+    gains = [RUN_60, np.array([[-0.25, 10.66, -2.09, 5.01]]), np.array([[-0.221, 13.316,
+                                                                        -4.104, 9.524]])]
+    for K in gains:
+        assert main(["cost", "--K", json.dumps(K.tolist()), "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        j = judge(plant, model, np.zeros(1, dtype=int), K[None], X0, Q, R, VerdictConfig())
+        assert (out["outcome"], out["decided_s"]) == (j.outcome[0], j.decided_s[0])
+        assert out["cost"] == (float(j.cost[0]) if np.isfinite(j.cost[0]) else None)

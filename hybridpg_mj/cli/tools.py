@@ -137,11 +137,11 @@ def cmd_cost(args: argparse.Namespace) -> int:
     if max_horizon / plant.dt > MAX_T:
         raise InputError(f"--max-horizon {max_horizon:g} s is more than {MAX_T} steps of "
                          f"{plant.dt:g} s")
-    verdict = VerdictConfig(horizon_s=horizon, max_horizon_s=max_horizon,
-                            chunk_s=min(horizon, max_horizon))
+    # the experiments' split: chunks of the verdict's default length after the horizon
+    verdict = VerdictConfig(horizon_s=horizon, max_horizon_s=max_horizon)
     verdict.validate()
     A, B = linearize(plant)
-    model = plant_local_model(plant, A, B, np.random.default_rng(np.random.SeedSequence(0)))
+    model = plant_local_model(plant, A, B)  # the plant's own remainder bound (no seed)
     j = judge(plant, model, np.zeros(1, dtype=int), K[None], x0[None], Q, R, verdict)
     fw = fixed_windows(plant, K[None], x0[None], Q, R, (horizon,))
     stabilising = bool(j.stabilising[0])
