@@ -1,4 +1,5 @@
-"""Parquet result tables (issue 9, item 3): the types survive, so pandas reads them as meant."""
+"""Parquet result tables (issue 9, item 3): the types survive, so pandas reads them as meant;
+declared schemas (fixed categories, nullable integers) decide the types, never the data."""
 
 import math
 
@@ -8,6 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from hybridpg_mj.experiments.common import quantile
+from hybridpg_mj.files import tables
 from hybridpg_mj.files.outdir import ResultsDir
 from hybridpg_mj.files.tables import read_parquet, to_table, write_parquet
 
@@ -109,3 +111,50 @@ def test_missing_keys_and_empty_columns_are_null(tmp_path):
 def test_mixed_columns_are_refused(values):
     with pytest.raises(TypeError, match="column 'x'"):
         to_table([{"x": v} for v in values])
+
+
+def _declared():
+    return tables.declare([
+        tables.field("run", pa.int64()), tables.category("outcome", ["ok", "slow", "bad"]),
+        tables.field("failed_at", pa.int64(), nullable=True),
+        tables.field("failure", pa.string(), nullable=True),
+        tables.field("cost", pa.float64())])
+
+
+def test_declared_categories_are_the_full_set_whatever_the_rows(tmp_path):
+    a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    row = {"run": 0, "outcome": "ok", "failed_at": None, "failure": None, "cost": 1.0}
+    tables.write_table(a, to_table([row], _declared()))
+    tables.write_table(b, tables.conform({
+        "run": np.array([1, 2]), "outcome": ["bad", "bad"], "failed_at": [3, 4],
+        "failure": ["x", "y"], "cost": np.array([INF, INF])}, _declared()))
+    both = pd.concat([pd.read_parquet(a), pd.read_parquet(b)], ignore_index=True)
+    assert isinstance(both.outcome.dtype, pd.CategoricalDtype)
+    assert list(both.outcome.cat.categories) == ["ok", "slow", "bad"]
+    assert list(both.outcome) == ["ok", "bad", "bad"]
+    # Int64 in both files, also in b, which has no null
+    assert str(pd.read_parquet(b).failed_at.dtype) == "Int64"
+    assert str(both.failed_at.dtype) == "Int64" and both.failed_at.isna().tolist() == [
+        True, False, False]
+    assert both.run.dtype == np.int64 and np.isposinf(both.cost[1:]).all()
+    # the premise: inferred string columns do not survive such a concat as categoricals
+    write_parquet(a, [{"outcome": "ok"}])
+    write_parquet(b, [{"outcome": "bad"}])
+    inferred = pd.concat([pd.read_parquet(a), pd.read_parquet(b)])
+    assert not isinstance(inferred.outcome.dtype, pd.CategoricalDtype)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"outcome": ["wobbly"]}, "wobbly"),
+    ({"extra": [1]}, "extra"),
+    ({"cost": None}, "missing"),
+    ({"run": [None]}, "not nullable"),
+    ({"run": ["one"]}, "run"),
+])
+def test_conform_refuses_what_the_schema_does_not_allow(change, match):
+    columns = {"run": [0], "outcome": ["ok"], "failed_at": [None], "failure": [None],
+               "cost": [1.0]}
+    columns.update(change)
+    columns = {k: v for k, v in columns.items() if v is not None}
+    with pytest.raises((ValueError, TypeError), match=match):
+        tables.conform(columns, _declared())

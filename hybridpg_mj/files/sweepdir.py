@@ -1,19 +1,25 @@
 """The directory of a sweep, written incrementally: marker, sweep file, manifest, one file
-per finished unit (atomically), and at the end the summary and timing (see
-:mod:`hybridpg_mj.jobs.sweep` for the protocol)."""
+per finished unit (atomically), and at the end the summary (``summary.json`` and its table
+``summary.parquet``, :func:`summary_table`) and timing (see :mod:`hybridpg_mj.jobs.sweep`
+for the protocol)."""
 
 from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
+
+import pyarrow as pa
 
 from hybridpg_mj import __version__
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.files.outdir import MARKER, TOOL, OutLock, _resolve, is_results_dir
+from hybridpg_mj.files.tables import conform, declare, field, infer_column, table_bytes
 from hybridpg_mj.interrupts import deferred
 from hybridpg_mj.jsonio import dumps, jsonable
 
@@ -21,10 +27,15 @@ MANIFEST = "manifest.json"
 UNITS = "units"
 
 
-def _atomic_write(path: Path, text: str) -> None:
+SUMMARY_TABLE = "summary.parquet"
+SUMMARY_SCHEMA_VERSION = 1
+"""Layout version of ``summary.parquet`` (its ``schema`` column)."""
+
+
+def _atomic_write(path: Path, text: str | bytes) -> None:
     """Write ``path`` whole or not at all (tmp file, fsync, rename)."""
     tmp = path.parent / f".{path.name}.tmp-{os.getpid()}"
-    with open(tmp, "w") as fh:
+    with open(tmp, "wb" if isinstance(text, bytes) else "w") as fh:
         fh.write(text)
         fh.flush()
         os.fsync(fh.fileno())
@@ -79,6 +90,7 @@ class SweepDir:
         for tmp in itertools.chain(out.glob(".*.tmp-*"), (out / UNITS).glob(".*.tmp-*")):
             tmp.unlink(missing_ok=True)  # a write cut short by a kill (we hold the lock)
         (out / "summary.json").unlink(missing_ok=True)
+        (out / SUMMARY_TABLE).unlink(missing_ok=True)
         (out / "timing.json").unlink(missing_ok=True)
         _atomic_write(out / "sweep.toml", self.plan.text)
         self.done = self._load_done()
@@ -121,7 +133,8 @@ class SweepDir:
         self.write_manifest()
 
     def finish(self, timing: dict) -> dict:
-        """Write ``summary.json`` and ``timing.json`` from the unit files; status complete."""
+        """Write ``summary.parquet``, ``summary.json`` and ``timing.json`` from the unit
+        files; status complete."""
         points = []
         for u in self.plan.units:
             rec = self.done[u.id]
@@ -131,6 +144,9 @@ class SweepDir:
                            "error": rec["error"], "summary": rec["summary"]})
         summary = {"sweep_file": self.plan.source.name, "plan_hash": self.plan.hash,
                    "units": len(points), "points": points}
+        # the table first: a summary.json is never without its summary.parquet
+        _atomic_write(self.out / SUMMARY_TABLE,
+                      table_bytes(summary_table(json.loads(dumps(summary)))))
         _atomic_write(self.out / "summary.json", dumps(summary, indent=2) + "\n")
         units = {uid: self.done[uid]["timing"] for uid in sorted(self.done)}
         _atomic_write(self.out / "timing.json", dumps({**timing, "units": units}, indent=2)
@@ -140,3 +156,81 @@ class SweepDir:
 
     def close(self) -> None:
         self.lock.release()
+
+
+# ----------------------------------------------------------------------- summary.parquet
+
+_HEAD = [field("schema", pa.int64()), field("unit", pa.string()),
+         field("experiment", pa.int64()), field("point", pa.int64()),
+         field("kind", pa.string()), field("name", pa.string()), field("preset", pa.string()),
+         field("error", pa.string(), nullable=True)]
+_TAIL = [field("method", pa.string(), nullable=True), field("ell", pa.float64(), nullable=True),
+         *(field(k, pa.float64(), nullable=True) for k in (
+             "stabilised_rate", "certified_rate", "improvement_median", "samples_median",
+             "samples_to_98pct_median"))]
+METRICS = {"stabilised_rate": None, "certified_rate": None,
+           "improvement_median": -math.inf, "samples_median": math.inf,
+           "samples_to_98pct_median": math.inf}
+"""The per-method metrics of ``summary.parquet`` and what a JSON ``null`` of each stands for
+(the ``summary.json`` contract: an improvement quantile is null when it is −∞, a sample
+count null when it is "never", ∞)."""
+
+
+def summary_table(summary: Mapping) -> pa.Table:
+    """``summary.parquet`` of a sweep's ``summary.json`` object: one row per grid point ×
+    method (× ℓ for the synthetic family, whose summary has one entry per ℓ).
+
+    Columns: ``schema`` (int64, :data:`SUMMARY_SCHEMA_VERSION`), ``unit``, ``experiment``
+    and ``point`` (1-based, as in ``summary.json``), ``kind``, ``name``, ``preset``,
+    ``error`` (null unless the unit failed to run: then the point has one row, ``method``
+    and the metrics null), then one column per grid key of any experiment, named by the
+    dotted key (``search.eta``; null where the point's experiment has no such key; the type
+    follows the values: int64, float64, bool, string or a list, and a key whose values mix
+    kinds across experiments holds their JSON text), then ``method`` (string), ``ell``
+    (float64; null for a pendulum point) and the :data:`METRICS` as float64 (null where the
+    summary has no such number, e.g. ``samples_to_98pct_median`` of a synthetic point; −∞ /
+    ∞ where ``summary.json`` writes null for them).  Strings are plain strings, not
+    categoricals: the method and outcome sets are the experiments' (``runs.parquet``)."""
+    points = list(summary["points"])
+    keys: dict[str, None] = {}
+    for p in points:
+        keys.update(dict.fromkeys(p["grid"]))
+    fixed = {f.name for f in _HEAD + _TAIL}
+    grid_name = {k: (k if k not in fixed else f"grid.{k}") for k in keys}
+    rows: list[dict] = []
+    for p in points:
+        head = {"schema": SUMMARY_SCHEMA_VERSION, "unit": p["unit"],
+                "experiment": p["experiment"], "point": p["point"], "kind": p["kind"],
+                "name": p["name"], "preset": p["preset"], "error": p["error"]}
+        grid = {k: p["grid"][k] if k in p["grid"] else None for k in keys}
+        s = p["summary"]
+        if s is None:
+            rows.append({**head, "grid": grid, "method": None, "ell": None,
+                         **dict.fromkeys(METRICS)})
+            continue
+        for method, entry in s["methods"].items():
+            for e in (entry if isinstance(entry, list) else [entry]):
+                rows.append({**head, "grid": grid, "method": method, "ell": e.get("ell"),
+                             **{k: _metric(e, k) for k in METRICS}})
+    columns = {f.name: [r[f.name] for r in rows] for f in _HEAD + _TAIL}
+    grid_arrays = [_grid_column(grid_name[k], [r["grid"][k] for r in rows]) for k in keys]
+    head = conform({f.name: columns[f.name] for f in _HEAD}, declare(_HEAD))
+    tail = conform({f.name: columns[f.name] for f in _TAIL}, declare(_TAIL))
+    fields = [*_HEAD, *(pa.field(grid_name[k], a.type) for k, a in zip(keys, grid_arrays,
+                                                                      strict=True)), *_TAIL]
+    return pa.Table.from_arrays([*head.columns, *grid_arrays, *tail.columns],
+                                schema=declare(fields))
+
+
+def _metric(entry: Mapping, key: str) -> float | None:
+    if key not in entry:
+        return None
+    v = entry[key]
+    return METRICS[key] if v is None else float(v)
+
+
+def _grid_column(name: str, values: list) -> pa.Array:
+    try:
+        return infer_column(name, values, categorical_strings=False)
+    except TypeError:  # mixed kinds across experiments: their JSON text
+        return pa.array([None if v is None else dumps(v) for v in values], type=pa.string())

@@ -12,23 +12,28 @@ import numpy as np
 
 from hybridpg_mj.experiments import pendulum as pend
 from hybridpg_mj.report import figures
-from hybridpg_mj.report.runs import iteration_rows, write_run_files
+from hybridpg_mj.report.runs import identity, iteration_table, write_run_files
 
 
 def write(res: pend.PendulumResult, d) -> dict:
     """Write every result file of ``res`` into an open
     :class:`~hybridpg_mj.files.outdir.ResultsDir` ``d``; return the summary."""
     summary = pend.summary(res)
-    write_run_files(d, config=pend.config_record(res), provenance=pend.provenance_record(res),
-                    records=pend.run_records(res),
-                    iterations=iteration_rows(res.methods, res.search), summary=summary,
-                    timing=pend.timing(res))
+    iterations = iteration_table("pendulum", res.methods, res.search,
+                                 identity("pendulum", summary))
+    write_run_files(d, kind="pendulum", config=pend.config_record(res),
+                    provenance=pend.provenance_record(res), records=pend.run_records(res),
+                    iterations=iterations, summary=summary, timing=pend.timing(res))
     redraw(d.file("."))
     return summary
 
 
 def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
-    """Figures 4a and 4b of the result directory ``dir_path`` (from its files)."""
+    """Figures 4a and 4b of the result directory ``dir_path`` (from its files).
+
+    ``iterations.parquet`` is rectangular (one row per run × iteration): a failed run's
+    ``frozen`` rows are kept, cost +inf, and count in the quantiles as in the first drawing.
+    """
     import json
 
     import pyarrow.parquet as pq

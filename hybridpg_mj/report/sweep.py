@@ -1,7 +1,19 @@
-"""Sensitivity maps from a finished sweep directory (``runners/sensitivity.py`` draws them).
+"""Figures of a finished sweep directory: one per grid axis (``hybridpg plot DIR``) and the
+sensitivity maps (``runners/sensitivity.py``).  Nothing here simulates.
 
-Reads ``DIR/summary.json`` and each unit's full config (``DIR/units/*.json``), never
-simulates.  Per plant (the experiment names' prefix, e.g. ``cartpole/one_point``):
+**Per grid axis** (:func:`redraw`, from ``DIR/summary.parquet``; from ``summary.json`` for a
+sweep written before that table existed): for every experiment of the sweep (its ``name``)
+and every key of its grid, ``DIR/figures/<name>_vs_<key>.png`` (non-alphanumerics of both
+as ``_``), written atomically (a temporary file in ``DIR/figures``, then ``os.replace``).
+The x axis is the key's values, sorted, evenly spaced (so a log-spaced η reads well); each
+method has one line in two panels: the stabilised rate, the mean over the experiment's other
+grid axes (and over ℓ for the synthetic family), and the median improvement over LQR in %,
+the median over the same points of the points' ``improvement_median`` (a gap where that is
+−∞: the median run failed).  Points whose unit failed to run are left out.
+
+**Sensitivity maps** (:func:`sensitivity_maps`): reads ``DIR/summary.json`` and each unit's
+full config (``DIR/units/*.json``).  Per plant (the experiment names' prefix, e.g.
+``cartpole/one_point``):
 
 * ``<plant>_<estimator>_eta_r.png``: for the points of experiment ``<plant>/<estimator>``,
   heat maps over (η, r) of the stabilised rate and of the median samples to 98 % of the
@@ -18,6 +30,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
 from collections import defaultdict
 from collections.abc import Iterable
 from pathlib import Path
@@ -28,6 +42,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from hybridpg_mj.errors import InputError  # noqa: E402
+from hybridpg_mj.interrupts import deferred  # noqa: E402
 from hybridpg_mj.jsonio import dumps  # noqa: E402
 from hybridpg_mj.report.figures import COLORS, save  # noqa: E402
 
@@ -212,3 +228,119 @@ def _rates(kind: str, s: dict) -> str:
         rate = [r["stabilised_rate"] for r in rows]
         parts.append(f"{method} stabilised {sum(rate) / len(rate):.0%}")
     return ", ".join(parts)
+
+
+# ----------------------------------------------------------------------- figures per grid axis
+
+FIXED_COLUMNS = ("schema", "unit", "experiment", "point", "kind", "name", "preset", "error",
+                 "method", "ell", "stabilised_rate", "certified_rate", "improvement_median",
+                 "samples_median", "samples_to_98pct_median")
+"""The columns of ``summary.parquet`` that are not grid keys."""
+
+
+def summary_rows(sweep_dir: Path) -> list[dict]:
+    """The rows of ``DIR/summary.parquet`` (built from ``summary.json`` if the table is
+    missing: a sweep written before it existed)."""
+    import pyarrow.parquet as pq
+
+    from hybridpg_mj.files.sweepdir import SUMMARY_TABLE, summary_table
+
+    sweep_dir = Path(sweep_dir)
+    if (sweep_dir / SUMMARY_TABLE).exists():
+        return pq.read_table(sweep_dir / SUMMARY_TABLE).to_pylist()
+    return summary_table(json.loads((sweep_dir / "summary.json").read_text())).to_pylist()
+
+
+def redraw(sweep_dir: Path, traces: bool = False) -> list[Path]:
+    """``hybridpg plot DIR`` of a complete sweep directory: the figures per grid axis (see
+    the module docstring) in ``DIR/figures``; returns their paths.  ``traces`` is ignored."""
+    sweep_dir = Path(sweep_dir)
+    try:
+        manifest = json.loads((sweep_dir / "manifest.json").read_text())
+    except (OSError, ValueError):
+        raise InputError(f"{sweep_dir} is not a sweep directory (no readable "
+                         f"manifest.json)") from None
+    if manifest.get("status") != "complete" or not (sweep_dir / "summary.json").exists():
+        raise InputError(f"{sweep_dir}: the sweep is {manifest.get('status', 'unknown')}, not "
+                         f"complete; finish it with hybridpg sweep FILE --out {sweep_dir} "
+                         f"--resume, then plot")
+    rows = summary_rows(sweep_dir)
+    out_dir = sweep_dir / "figures"
+    out_dir.mkdir(exist_ok=True)
+    by_name: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        by_name[r["name"]].append(r)
+    paths = []
+    for name, group in by_name.items():
+        axes = [k for k in group[0] if k not in FIXED_COLUMNS
+                and any(r[k] is not None for r in group)]
+        for axis in axes:
+            paths.append(_axis_figure(group, name, axis, [a for a in axes if a != axis],
+                                      out_dir / f"{_slug(name)}_vs_{_slug(axis)}.png"))
+    return paths
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", str(text)).strip("_") or "_"
+
+
+def _label(v) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    return v if isinstance(v, str) else dumps(v)
+
+
+def _axis_figure(rows: list[dict], name: str, axis: str, others: list[str],
+                 path: Path) -> Path:
+    ok = [r for r in rows if r["error"] is None and r["method"] is not None]
+    values = sorted({_key(r[axis]) for r in rows if r[axis] is not None})
+    xs = np.arange(len(values))
+    kind = rows[0]["kind"]
+    fig, (ax_rate, ax_imp) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for m in METHODS:
+        rate, imp = [], []
+        for v in values:
+            sel = [r for r in ok if r["method"] == m and _key(r[axis]) == v]
+            r_ = [r["stabilised_rate"] for r in sel if r["stabilised_rate"] is not None]
+            i_ = [r["improvement_median"] for r in sel if r["improvement_median"] is not None]
+            rate.append(np.mean(r_) if r_ else np.nan)
+            med = np.median(i_) if i_ else np.nan
+            imp.append(100 * med if np.isfinite(med) else np.nan)
+        ax_rate.plot(xs, rate, "o-", color=COLORS[m], label=TITLES[m])
+        ax_imp.plot(xs, imp, "o-", color=COLORS[m], label=TITLES[m])
+    labels = [_label(v[1]) for v in values]
+    for ax in (ax_rate, ax_imp):
+        ax.set_xticks(xs, labels)
+        ax.set_xlabel(axis)
+    ax_rate.set_ylim(-0.05, 1.05)
+    ax_rate.set_ylabel("stabilised rate" + (" (mean over the other axes)" if others else ""))
+    ax_imp.axhline(0.0, color="k", lw=0.8, ls=":")
+    ax_imp.set_ylabel("median improvement over LQR [%] (gap: −∞)")
+    ax_rate.legend(fontsize=8)
+    errors = sum(1 for r in rows if r["error"] is not None)
+    over = f"; mean / median over {', '.join(others)}" if others else ""
+    over += " and ℓ" if kind == "synthetic" else ""
+    fig.suptitle(f"{name} ({kind}) vs {axis}{over}"
+                 + (f"; {errors} failed units left out" if errors else ""), fontsize=9)
+    return _save_png(fig, path)
+
+
+def _key(v) -> tuple:
+    """A sort key for a grid value: numbers by value, anything else by its JSON text."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return (1, v if isinstance(v, str) else dumps(v))
+    return (0, v)
+
+
+def _save_png(fig, path: Path) -> Path:
+    """Save ``fig`` as PNG at ``path`` atomically (a temporary file beside it, then
+    ``os.replace``; no software stamp, so the same figure gives the same bytes)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None})
+        with deferred():
+            os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+    return path

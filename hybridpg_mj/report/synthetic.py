@@ -6,13 +6,15 @@ the figures of a finished run without simulating.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from hybridpg_mj.experiments import synthetic as syn
 from hybridpg_mj.experiments.common import METHODS
-from hybridpg_mj.report.runs import iteration_rows, write_run_files
+from hybridpg_mj.jsonio import dumps
+from hybridpg_mj.report.runs import identity, iteration_table, write_run_files
 
 
 def write_figures(s: dict, dir_path: Path, formats: tuple[str, ...] = ("png", "pdf")
@@ -37,7 +39,9 @@ def write_figures(s: dict, dir_path: Path, formats: tuple[str, ...] = ("png", "p
     out = []
 
     def series(method: str, key: str) -> np.ndarray:
-        return np.array([np.nan if row[key] is None else row[key]
+        # summary.json's null: an improvement of -inf, a sample count of inf ("never")
+        null = -np.inf if key.startswith("improvement") else np.inf
+        return np.array([null if row[key] is None else row[key]
                          for row in s["methods"][method]], dtype=float)
 
     def col(method: str, prefix: str) -> tuple[np.ndarray, ...]:
@@ -97,19 +101,18 @@ def write(res: syn.SyntheticResult, d) -> dict:
     """Write every result file of ``res`` into an open
     :class:`~hybridpg_mj.files.outdir.ResultsDir` ``d``; return the summary."""
     s = syn.summary(res)
-    rows = iteration_rows(res.methods, res.search,
-                          {"system": res.run_system, "ell": res.systems.ell[res.run_system]})
-    write_run_files(d, config=syn.config_record(res), provenance=syn.provenance_record(res),
-                    records=syn.run_records(res), iterations=rows, summary=s,
-                    timing=syn.timing(res))
-    write_figures(s, d.file("."))
+    iterations = iteration_table(
+        "synthetic", res.methods, res.search, identity("synthetic", s),
+        {"system": res.run_system, "ell": res.systems.ell[res.run_system]})
+    write_run_files(d, kind="synthetic", config=syn.config_record(res),
+                    provenance=syn.provenance_record(res), records=syn.run_records(res),
+                    iterations=iterations, summary=s, timing=syn.timing(res))
+    write_figures(json.loads(dumps(s)), d.file("."))  # as redraw sees it: the same bytes
     return s
 
 
 def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
     """Figures 3a and 3b of a finished results directory, from its ``summary.json``."""
-    import json
-
     return write_figures(json.loads((Path(dir_path) / "summary.json").read_text()),
                          Path(dir_path))
 
