@@ -81,7 +81,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``hybridpg`` (through :mod:`hybridpg_mj.__main__`); returns the exit
     status.  Ctrl-C: one line, 130; SIGTERM: one line, 143; either way the results directory
     being written is removed and the lock on ``--out`` released."""
-    from hybridpg_mj.files.outdir import release_out_locks
     from hybridpg_mj.interrupts import Terminated, interrupt_status, sigterm_raises
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -101,7 +100,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     finally:
                         _warnings_notice(warnings)
             finally:  # a run that failed between its check of --out and its write
-                release_out_locks()
+                outdir = sys.modules.get("hybridpg_mj.files.outdir")  # only if it wrote
+                if outdir is not None:
+                    outdir.release_out_locks()
     except InputError as err:
         message = " ".join(str(err).split())
         print(f"hybridpg: error: {message}", file=sys.stderr)
