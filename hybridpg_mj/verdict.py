@@ -1,5 +1,8 @@
 """The verdict: is ``u = -K x`` a stabilising controller of the nonlinear plant from ``x0``?
 
+(About 400 lines: the classes, the remainder bound, the certificate and the judge are one
+definition; the fixed-window rule it is compared with sits at the end.)
+
 Every evaluated gain gets one of five outcome classes (worst first in :data:`SEVERITY`):
 
 * ``diverged``: the trajectory left the bound, went non-finite, or the simulator faulted;

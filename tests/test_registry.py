@@ -52,7 +52,7 @@ def test_tiny_run_summarise_is_pure_and_plot_redraws_identically(name, tmp_path,
         dumps(outcome.summary))
     assert json.loads((out / "config.json").read_text()) == json.loads(
         dumps(config_document(exp, config)))
-    res = exp.run(config, None)
+    res = outcome.result
 
     def no_simulation(*a, **k):
         raise AssertionError("summarise simulated")

@@ -183,7 +183,10 @@ def _gain(A, B, Q, R) -> np.ndarray | None:
 
 def run_mismatch(config: MismatchConfig,
                  progress: Callable[[Iteration], None] | None = None) -> MismatchResult:
-    """The sweep (pure: progress through the callback)."""
+    """The sweep (pure: progress through the callback).
+
+    (About 100 lines: one batch of searches over every wrong and identified model needs the
+    models, their gains and the runs' indexing in one scope.)"""
     config.validate()
     t0 = time.perf_counter()
     plant = build_plant(config)

@@ -41,6 +41,8 @@ class RunOutcome:
     companion: dict | None = None
     """The companion's summary (``--theory``), or None."""
     web_url: str | None = None
+    result: Any = None
+    """What the experiment's ``run`` returned."""
 
 
 def notice(line: str) -> None:
@@ -93,4 +95,4 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
         if recorder is not None:
             recorder.finish(res, summary, doc)
     return RunOutcome(Path(out), summary, side_summary,
-                      recorder.web_url if recorder is not None else None)
+                      recorder.web_url if recorder is not None else None, res)

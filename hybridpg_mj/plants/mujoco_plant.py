@@ -260,6 +260,8 @@ class MujocoPlant(Plant):
         integrator: str | None = None,
         edit=None,
     ):
+        # (about 100 lines, top to bottom: every check of a user's MJCF names what is wrong
+        # in one line, in the order the model is read)
         self.name = name
         self.path = Path(path)
         self.model = m = load_model(path)

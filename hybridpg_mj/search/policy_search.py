@@ -184,7 +184,10 @@ def policy_search(
     rngs: Sequence[np.random.Generator],
     callback: Callable[[Iteration], None] | None = None,
 ) -> SearchResult:
-    """Run Algorithm 1 from ``K0: (runs, p, n)``, one generator per run."""
+    """Run Algorithm 1 from ``K0: (runs, p, n)``, one generator per run.
+
+    (About 140 lines, one function on purpose, as brax's ``train``: the loop's state is
+    the arrays below, and every step rule and estimator reads and writes them in place.)"""
     config.validate()
     K0 = np.asarray(K0, dtype=float)
     runs, p, n = K0.shape
