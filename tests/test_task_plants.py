@@ -144,7 +144,7 @@ def test_user_mjcf_goes_through_linearize_cost_and_pendulum(tmp_path, capsys):
                  "--set", "verdict.max_horizon_s=60", "--quiet",
                  "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["plant"] == str(path) and s["task"]["state"][1] == "tilt [rad]"
+    assert s["plant"] == path.name and s["task"]["state"][1] == "tilt [rad]"
     assert s["methods"]["hybrid"]["stabilised_rate"] == 1.0
     assert np.allclose(s["k_lin"], K)
 

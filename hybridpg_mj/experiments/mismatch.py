@@ -26,6 +26,7 @@ import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -47,6 +48,7 @@ from hybridpg_mj.experiments.task import (
     TaskConfig,
     build_plant,
     default_search,
+    pin_model,
     plant_name,
     plant_notices,
     plant_settings,
@@ -69,6 +71,9 @@ class MismatchConfig:
     """Registered plant (``hybridpg plants``); ignored when ``model`` is set."""
     model: str | None = None
     """A user MJCF file."""
+    model_sha256: str | None = None
+    """sha256 of ``model``, set by the run (``config.json`` pins the file: a run from it
+    refuses a file that changed)."""
     integrator: str | None = None
     """Integrator used instead of RK4."""
     preset: str = "default"
@@ -188,6 +193,7 @@ def run_mismatch(config: MismatchConfig,
     (About 100 lines: one batch of searches over every wrong and identified model needs the
     models, their gains and the runs' indexing in one scope.)"""
     config.validate()
+    config = pin_model(config)
     t0 = time.perf_counter()
     plant = build_plant(config)
     A_true, B_true = linearize(plant)
@@ -317,7 +323,8 @@ def summary(res: MismatchResult) -> dict:
             "samples_median": None}
         points.append(entry)
     return {
-        "experiment": "mismatch", "plant": cfg.model or cfg.plant, "preset": cfg.preset,
+        "experiment": "mismatch", "plant": Path(cfg.model).name if cfg.model else cfg.plant,
+        "preset": cfg.preset,
         "runs": cfg.runs, "seed": cfg.seed, "c_lin_fd": res.c_fd, "c_star": res.optimum.cost,
         "k_fd": res.k_fd, "k_star": res.optimum.K, "points": points,
         "model_free": _stats(res, res.run_point == -1),

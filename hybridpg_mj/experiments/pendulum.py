@@ -37,6 +37,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -80,6 +81,7 @@ from hybridpg_mj.experiments.task import (
     default_search,
     linear_model,
     lqr_gain,
+    pin_model,
     plant_name,
     plant_notices,
     plant_settings,
@@ -107,6 +109,9 @@ class PendulumConfig:
     """Registered plant (a task card, ``hybridpg plants``); ignored when ``model`` is set."""
     model: str | None = None
     """A user MJCF file (every hinge/slide joint is state): overrides ``plant``."""
+    model_sha256: str | None = None
+    """sha256 of ``model``, set by the run (``config.json`` pins the file: a run from it
+    refuses a file that changed)."""
     integrator: str | None = None
     """Integrator used instead of RK4 (Euler, implicit, implicitfast; null: Euler)."""
     preset: str = "default"
@@ -248,6 +253,7 @@ def run_pendulum(
 ) -> PendulumResult:
     """Run both methods (``2 · runs`` runs advanced together) and measure everything."""
     config.validate()
+    config = pin_model(config)
     t_start = time.perf_counter()
     plant: Plant = build_plant(config)
     name = config.model or config.plant
@@ -393,7 +399,7 @@ def summary(res: PendulumResult) -> dict:
                          for seed in seeds},
         }
     return {
-        "plant": cfg.model or cfg.plant,
+        "plant": Path(cfg.model).name if cfg.model else cfg.plant,
         "preset": cfg.preset,
         "task": res.task.record(),
         "linear_model": cfg.linear_model,

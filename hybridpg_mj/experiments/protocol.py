@@ -105,6 +105,10 @@ def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
     data: dict = {}
     if config_file is not None:
         data = dict(load_file(config_file))
+        model = data.get("model")
+        if isinstance(model, str) and not Path(model).is_absolute():
+            # a config.json names its model relative to itself
+            data["model"] = str((Path(config_file).parent / model).resolve())
         kind = data.pop("experiment", exp.name)
         if kind != exp.name:
             raise InputError(f"--config {config_file} is a {kind!r} config, not {exp.name!r}")

@@ -327,3 +327,21 @@ def search_for(search: SearchConfig, plant: Plant) -> SearchConfig:
         return search.for_step(plant.dt)
     except ValueError as err:
         raise InputError(f"search.{err}") from None
+
+
+def pin_model(config):
+    """``config`` with ``model_sha256`` set to the sha256 of its user MJCF file (``model``);
+    an :class:`InputError` if the config already names another hash (the file changed since
+    the run that wrote it)."""
+    import hashlib
+
+    if getattr(config, "model", None) is None:
+        return config
+    try:
+        digest = hashlib.sha256(Path(config.model).read_bytes()).hexdigest()
+    except OSError as err:
+        raise InputError(f"model {config.model}: {err.strerror or err}") from None
+    if config.model_sha256 is not None and config.model_sha256 != digest:
+        raise InputError(f"model {config.model} has sha256 {digest[:12]}..., not the "
+                         f"{config.model_sha256[:12]}... of model_sha256: the file changed")
+    return dataclasses.replace(config, model_sha256=digest)

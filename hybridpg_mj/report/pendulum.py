@@ -12,7 +12,12 @@ import numpy as np
 
 from hybridpg_mj.experiments import pendulum as pend
 from hybridpg_mj.report import figures
-from hybridpg_mj.report.runs import identity, iteration_table, write_run_files
+from hybridpg_mj.report.runs import (
+    config_file_document,
+    identity,
+    iteration_table,
+    write_run_files,
+)
 
 
 def write(res: pend.PendulumResult, d) -> dict:
@@ -21,7 +26,8 @@ def write(res: pend.PendulumResult, d) -> dict:
     summary = pend.summary(res)
     iterations = iteration_table("pendulum", res.methods, res.search,
                                  identity("pendulum", summary))
-    write_run_files(d, kind="pendulum", config=pend.config_record(res),
+    config = config_file_document(pend.config_record(res), d.out)
+    write_run_files(d, kind="pendulum", config=config,
                     provenance=pend.provenance_record(res), records=pend.run_records(res),
                     iterations=iterations, summary=summary, timing=pend.timing(res))
     redraw(d.file("."))

@@ -186,3 +186,15 @@ def write_run_files(d, *, kind: str, config: dict, provenance: dict, records: li
     write_table(d.file("iterations.parquet"), iterations)
     d.json("summary.json", summary)
     d.json("timing.json", timing)
+
+
+def config_file_document(config: dict, out) -> dict:
+    """The ``config.json`` object of a run written to ``out``: the config, with a user model
+    named by its path relative to ``out`` (``--config`` resolves it against the file's
+    directory), so a results directory moved with its model keeps working."""
+    import os
+
+    model = config.get("model")
+    if isinstance(model, str):
+        config = {**config, "model": os.path.relpath(model, os.path.abspath(out))}
+    return config
