@@ -163,3 +163,19 @@ def test_multistart_keeps_the_lowest_minimum_over_scaled_starts():
     assert not first.converged and first.K[0, 0] > 0  # stuck at the kink
     scouted = multistart(kinked, K0, (1.0, -0.8))
     assert scouted.start == "-0.8 K_lin" and scouted.cost < 1e-6
+
+
+def test_horizon_in_seconds_gives_the_steps_of_the_plant():
+    """``search.horizon_s`` = 30 s is the default preset's T = 600 on the cart-pole's 0.05 s
+    step, 3000 steps at 0.01 s; a horizon shorter than one step is refused."""
+    from hybridpg_mj.experiments.task import default_search
+
+    preset = default_search()
+    cfg = SearchConfig(horizon_s=30.0)
+    assert cfg.for_step(0.05).T == preset.T == 600
+    assert cfg.for_step(0.01).T == 3000 and SearchConfig(T=77).for_step(0.01).T == 77
+    with pytest.raises(ValueError, match="shorter than one step"):
+        SearchConfig(horizon_s=0.001).for_step(0.05)
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="horizon_s"):
+            SearchConfig(horizon_s=bad).validate()
