@@ -49,7 +49,7 @@ def test_config_json_names_the_model_relative_to_itself_and_pins_it(capsys, tmp_
     argv = ["--runs", "1", "--iterations", "2", "--quiet"]
     assert main(["pendulum", "--model", str(path), *argv, "--out", str(out)]) == 0
     config = json.loads((out / "config.json").read_text())
-    assert config["model"] == "../../models/mine.xml"
+    assert config["model"] == "../../models/mine.xml" and config["plant"] is None
     assert config["model_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
     assert json.loads((out / "summary.json").read_text())["plant"] == "mine.xml"
     # fed back from elsewhere: the same summary, byte for byte

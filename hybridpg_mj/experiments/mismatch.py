@@ -67,8 +67,9 @@ from hybridpg_mj.verdict import LocalModel, VerdictConfig, plant_local_model
 class MismatchConfig:
     """Every setting of one mismatch sweep (saved whole in ``config.json``)."""
 
-    plant: str = "cartpole"
-    """Registered plant (``hybridpg plants``); ignored when ``model`` is set."""
+    plant: str | None = "cartpole"
+    """Registered plant (``hybridpg plants``); null when ``model`` is set (the run
+    writes it so in ``config.json``)."""
     model: str | None = None
     """A user MJCF file."""
     model_sha256: str | None = None

@@ -105,8 +105,9 @@ from hybridpg_mj.verdict import (
 class PendulumConfig:
     """Every setting of one pendulum experiment (saved whole in ``config.json``)."""
 
-    plant: str = "cartpole"
-    """Registered plant (a task card, ``hybridpg plants``); ignored when ``model`` is set."""
+    plant: str | None = "cartpole"
+    """Registered plant (a task card, ``hybridpg plants``); null when ``model`` is set (the run
+    writes it so in ``config.json``)."""
     model: str | None = None
     """A user MJCF file (every hinge/slide joint is state): overrides ``plant``."""
     model_sha256: str | None = None

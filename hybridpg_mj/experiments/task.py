@@ -330,7 +330,8 @@ def search_for(search: SearchConfig, plant: Plant) -> SearchConfig:
 
 
 def pin_model(config):
-    """``config`` with ``model_sha256`` set to the sha256 of its user MJCF file (``model``);
+    """``config`` with ``model_sha256`` set to the sha256 of its user MJCF file (``model``)
+    and no registered ``plant`` (the model is the plant);
     an :class:`InputError` if the config already names another hash (the file changed since
     the run that wrote it)."""
     import hashlib
@@ -344,4 +345,4 @@ def pin_model(config):
     if config.model_sha256 is not None and config.model_sha256 != digest:
         raise InputError(f"model {config.model} has sha256 {digest[:12]}..., not the "
                          f"{config.model_sha256[:12]}... of model_sha256: the file changed")
-    return dataclasses.replace(config, model_sha256=digest)
+    return dataclasses.replace(config, model_sha256=digest, plant=None)

@@ -109,7 +109,7 @@ class PendulumRecorder(LiveRecorder):
     def for_config(cls, sinks: RerunSinks, config, verdict: dict | None = None):
         """From a ``PendulumConfig`` (before the run: ``config.json`` comes at ``finish``)."""
         cfg = {"experiment": "pendulum", **dataclasses.asdict(config)}
-        return cls(sinks, cfg, config.runs, plant=config.plant, preset=config.preset,
+        return cls(sinks, cfg, config.runs, plant=config.plant or "model", preset=config.preset,
                    verdict=verdict)
 
     def finish(self, res, records: list[dict], config: dict | None = None) -> None:
@@ -305,5 +305,5 @@ def pendulum_recording(res, records: list[dict], path: Path, config: dict | None
     config = config if config is not None else {"experiment": "pendulum",
                                                 **dataclasses.asdict(cfg)}
     recorder = PendulumRecorder(RerunSinks(file=Path(path)), config, cfg.runs,
-                                plant=cfg.plant, preset=cfg.preset)
+                                plant=cfg.plant or "model", preset=cfg.preset)
     recorder.finish(res, records, config)
