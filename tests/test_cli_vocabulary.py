@@ -165,3 +165,18 @@ def test_print_plan_shows_runs_per_method(tmp_path, capsys):
     assert all("  runs=4 per method (8 in all)  " in line for line in lines[:2])
     assert "  runs=3 per method x 2 ells (12 in all)  " in lines[2]
     assert "runs=8" not in out and not (tmp_path / "o").exists()
+
+
+def test_a_config_value_never_becomes_a_path_outside_results(tmp_path, monkeypatch, capsys):
+    """The default --out is built from plain names only: a preset that would climb out of
+    the working directory is refused, one line, nothing written anywhere."""
+    from hybridpg_mj.cli import main
+
+    cwd = tmp_path / "a" / "b" / "cwd"
+    cwd.mkdir(parents=True)
+    monkeypatch.chdir(cwd)
+    code = main(["pendulum", "--set", "preset=../../../../ESCAPED", "--runs", "1",
+                 "--iterations", "1", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "preset must be a plain name" in err
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a", "b", "cwd"]

@@ -179,3 +179,12 @@ def test_horizon_in_seconds_gives_the_steps_of_the_plant():
     for bad in (0.0, -1.0, float("inf"), float("nan")):
         with pytest.raises(ValueError, match="horizon_s"):
             SearchConfig(horizon_s=bad).validate()
+
+
+@pytest.mark.parametrize("field, value", [("eta", float("inf")), ("r", float("inf")),
+                                          ("gn_step", float("inf")), ("beta", float("nan")),
+                                          ("beta", 5.0), ("adam_betas", (2.0, 3.0)),
+                                          ("max_step", float("inf"))])
+def test_non_finite_and_out_of_range_search_settings_are_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        SearchConfig(**{field: value}).validate()

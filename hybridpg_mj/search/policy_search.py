@@ -87,11 +87,18 @@ class SearchConfig:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
         if self.step not in STEP_RULES:
             raise ValueError(f"step must be one of {STEP_RULES}, got {self.step!r}")
-        if self.max_step is not None and not self.max_step > 0:
-            raise ValueError(f"max_step must be > 0 or None, got {self.max_step}")
+        if self.max_step is not None and not (math.isfinite(self.max_step)
+                                              and self.max_step > 0):
+            raise ValueError(f"max_step must be finite and > 0, or null, got {self.max_step}")
         for name in ("eta", "r", "gn_step"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+        if not 0 <= self.beta < 1:
+            raise ValueError(f"beta must be in [0, 1), got {self.beta}")
+        if len(self.adam_betas) != 2 or not all(0 <= b < 1 for b in self.adam_betas):
+            raise ValueError(f"adam_betas must be two numbers in [0, 1), got "
+                             f"{list(self.adam_betas)}")
         for name in ("J", "T", "M"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
