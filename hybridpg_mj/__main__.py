@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``hybridpg`` with ``argv`` (default: the process's); returns the exit status."""
-    from hybridpg_mj.interrupts import deferred, interrupt_status, sigterm_raises
+    from hybridpg_mj.interrupts import deferred, report_interrupt, sigterm_raises
 
     try:
         with sigterm_raises():
@@ -21,12 +21,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 from hybridpg_mj.cli import main as cli_main
             return cli_main(argv)
     except BaseException as err:  # before hybridpg_mj.cli.main took over
-        status = interrupt_status(err)
-        if status is None:
-            raise
-        print("hybridpg: interrupted" if status == 130 else "hybridpg: terminated",
-              file=sys.stderr)
-        return status
+        return report_interrupt(err)
 
 
 if __name__ == "__main__":

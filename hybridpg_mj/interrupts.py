@@ -82,3 +82,16 @@ def interrupt_status(err: BaseException) -> int | None:
             return 143
         err = err.__cause__ or err.__context__
     return None
+
+
+def report_interrupt(err: BaseException) -> int:
+    """The exit status of an interrupt behind ``err`` (130 or 143), after one line on
+    stderr; re-raises ``err`` when no interrupt is behind it."""
+    import sys
+
+    status = interrupt_status(err)
+    if status is None:
+        raise err
+    print("hybridpg: interrupted" if status == 130 else "hybridpg: terminated",
+          file=sys.stderr)
+    return status

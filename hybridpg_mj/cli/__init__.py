@@ -81,7 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``hybridpg`` (through :mod:`hybridpg_mj.__main__`); returns the exit
     status.  Ctrl-C: one line, 130; SIGTERM: one line, 143; either way the results directory
     being written is removed and the lock on ``--out`` released."""
-    from hybridpg_mj.interrupts import Terminated, interrupt_status, sigterm_raises
+    from hybridpg_mj.interrupts import Terminated, report_interrupt, sigterm_raises
 
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -122,12 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     except ImportError as err:  # a C extension's import cut short by Ctrl-C or SIGTERM
-        status = interrupt_status(err)
-        if status is None:
-            raise
-        print("hybridpg: interrupted" if status == 130 else "hybridpg: terminated",
-              file=sys.stderr)
-        return status
+        return report_interrupt(err)
 
 
 if __name__ == "__main__":
