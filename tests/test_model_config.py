@@ -46,7 +46,9 @@ def test_config_json_names_the_model_relative_to_itself_and_pins_it(capsys, tmp_
     path = models / "mine.xml"
     shutil.copy(model_path("cartpole.xml"), path)
     out = tmp_path / "runs" / "first"
-    argv = ["--runs", "1", "--iterations", "2", "--quiet"]
+    # small: one run, two iterations, 64 candidate box gains a batch, K* from K_lin only
+    argv = ["--runs", "1", "--iterations", "2", "--quiet", "--set", "init_batch=64",
+            "--set", "k_star_scales=[1.0]"]
     assert main(["pendulum", "--model", str(path), *argv, "--out", str(out)]) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["model"] == "../../models/mine.xml" and config["plant"] is None

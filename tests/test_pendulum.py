@@ -20,7 +20,10 @@ def _quick(runs=3, M=25, seed=0, plant="cartpole"):
     import dataclasses
 
     search = dataclasses.replace(pend.default_search(), M=M)
-    return pend.PendulumConfig(plant=plant, runs=runs, seed=seed, search=search)
+    # the box's candidates come in batches of 512, not 4096: the same accepted gains (one
+    # sequential stream), fewer rejected candidates judged
+    return pend.PendulumConfig(plant=plant, runs=runs, seed=seed, search=search,
+                               init_batch=512)
 
 
 @pytest.fixture(scope="module")

@@ -14,9 +14,10 @@ from hybridpg_mj.jobs.run import run_experiment
 from hybridpg_mj.jsonio import dumps
 
 TINY = {
-    "pendulum": {"plant": "cartpole-analytic", "runs": 1, "search": {"M": 1}},
+    "pendulum": {"plant": "cartpole-analytic", "runs": 1, "search": {"M": 1},
+                 "init_batch": 512},
     "synthetic": {"runs": 1, "ells": [0.02, 0.05], "search": {"M": 1}},
-    "mismatch": {"plant": "cartpole-analytic", "runs": 1, "search": {"M": 1},
+    "mismatch": {"plant": "cartpole-analytic", "runs": 1, "search": {"M": 1}, "init_batch": 512,
                  "parameters": ["pole_mass"], "factors": [0.8], "sysid_samples": [30],
                  "scan": [0.5, 1.0, 2.0]},
     "landscape": {"quick": True, "example": 2},

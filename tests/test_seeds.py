@@ -11,7 +11,8 @@ from hybridpg_mj.experiments.outcomes import bootstrap_median, wilson
 
 def config(**kw):
     base = dataclasses.replace(pend.preset_config("default"), plant="cartpole-analytic",
-                               runs=3, search=dataclasses.replace(pend.default_search(), M=4))
+                               runs=3, search=dataclasses.replace(pend.default_search(), M=4),
+                               init_batch=512)
     return dataclasses.replace(base, **kw)
 
 

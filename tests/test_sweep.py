@@ -224,7 +224,8 @@ def test_a_pendulum_unit_does_not_depend_on_rollout_threads():
     from hybridpg_mj.jobs.units import execute_unit
 
     doc = {"experiment": "pendulum", **to_dict(from_dict(
-        PendulumConfig, {"plant": "cartpole", "runs": 2, "search": {"M": 3}}))}
+        PendulumConfig, {"plant": "cartpole", "runs": 2, "search": {"M": 3},
+                         "init_batch": 512}))}
     one = execute_unit("pendulum", doc, 1)
     two = execute_unit("pendulum", doc, 2)
     assert one["error"] is None and one["timing"]["threads"] == 1

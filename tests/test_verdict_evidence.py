@@ -120,7 +120,8 @@ def test_the_remainder_bound_is_a_plant_constant(cartpole):
 def test_the_verdict_does_not_depend_on_the_seed():
     """Two root seeds: identical remainder bounds, and identical verdicts on the same gains."""
     cfg = dataclasses.replace(pend.preset_config("default"), plant="cartpole-analytic",
-                              runs=2, search=dataclasses.replace(pend.default_search(), M=1))
+                              runs=2, search=dataclasses.replace(pend.default_search(), M=1),
+                              init_batch=512)
     a = pend.run_pendulum(dataclasses.replace(cfg, seed=1))
     b = pend.run_pendulum(dataclasses.replace(cfg, seed=2))
     assert np.array_equal(a.model.gamma, b.model.gamma)
