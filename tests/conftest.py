@@ -10,10 +10,18 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-import numpy as np
-import pytest
+# with pytest-xdist, worker gwN runs on core N (mod the cores): the rollout engine uses the
+# cores it may run on, so two workers do not oversubscribe a 2-core machine
+_worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+if _worker.startswith("gw") and hasattr(os, "sched_setaffinity"):
+    _cores = sorted(os.sched_getaffinity(0))
+    if len(_cores) > 1:
+        os.sched_setaffinity(0, {_cores[int(_worker[2:]) % len(_cores)]})
 
-from hybridpg_mj.plants import make_plant
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from hybridpg_mj.plants import make_plant  # noqa: E402
 
 
 @pytest.fixture(scope="session")

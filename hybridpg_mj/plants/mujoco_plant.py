@@ -165,6 +165,14 @@ def find_equilibrium(m: mujoco.MjModel, qpos_guess: np.ndarray, ctrl_ids: np.nda
     return q, u, shift
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity; all of them where unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 class MujocoSimulator(Simulator):
     """``batch`` simulations of one MjModel in a ``mujoco.batch.Batch``."""
 
@@ -365,8 +373,9 @@ class MujocoPlant(Plant):
         return list(self.actuators)
 
     def simulator(self, batch: int, threads: int | None = None) -> MujocoSimulator:
-        """A cached ``mujoco.batch.Batch`` of ``batch`` simulations on ``threads`` threads."""
-        key = (batch, int(threads or os.cpu_count() or 1))
+        """A cached ``mujoco.batch.Batch`` of ``batch`` simulations on ``threads`` threads
+        (None: the cores this process may run on, as ``taskset`` or a scheduler set them)."""
+        key = (batch, int(threads or available_cores()))
         if key not in self._cache:
             if len(self._cache) >= 4:
                 self._cache.pop(next(iter(self._cache)))
