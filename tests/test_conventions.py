@@ -107,3 +107,18 @@ def test_progress_on_a_terminal_is_a_labelled_bar():
     drawn = read_until_closed(primary)  # the writer is closed: read to the end
     os.close(primary)
     assert "pendulum" in drawn and "3/3" in drawn and "runs searching 1/2" in drawn
+
+
+def test_progress_of_an_experiment_without_iterations_counts_its_stages():
+    """``landscape`` reports stages (no search): the same lines, with the next stage."""
+    from hybridpg_mj.experiments.protocol import Stage
+
+    clock = iter([0.0, 13.0, 14.0])
+    out = io.StringIO()
+    bar = Progress(2, quiet=False, desc="landscape default", stream=out,
+                   clock=lambda: next(clock))
+    for stage in (Stage(0, "landscape"), Stage(1, "step sweep"), Stage(2, "done")):
+        bar(stage)
+    assert out.getvalue().splitlines() == [
+        "landscape default: 1/2 iterations (50 %), elapsed 0:13, ETA 0:13, next: step sweep",
+        "landscape default: 2/2 iterations (100 %), elapsed 0:14, ETA 0:00, next: done"]

@@ -40,7 +40,7 @@ from hybridpg_mj.experiments.example2 import (  # noqa: F401  (re-exported)
     finite_components,
     state_at,
 )
-from hybridpg_mj.experiments.protocol import Experiment, Shortcut
+from hybridpg_mj.experiments.protocol import Experiment, Shortcut, Stage
 from hybridpg_mj.plants.examples import (  # noqa: F401  (re-exported for the tests)
     EXAMPLE2_GAINS,
     EXAMPLE2_POINTS,
@@ -108,12 +108,19 @@ def run_landscape(config: LandscapeConfig, progress: Callable | None = None) -> 
     """Compute the example's landscape and its extra checks (pure)."""
     config.validate()
     cfg1, cfg2, lrs = config.resolved
+    report = progress or (lambda stage: None)
+    report(Stage(0, "landscape"))
     if config.example == 1:
         r1 = example1_landscape(cfg1)
-        return LandscapeResult(config, r1, {"descent_by_step": example1_step_sweep(r1, lrs)})
+        report(Stage(1, "step sweep"))
+        steps = example1_step_sweep(r1, lrs)
+        report(Stage(2, "done"))
+        return LandscapeResult(config, r1, {"descent_by_step": steps})
     r2 = example2_landscape(cfg2)
+    report(Stage(1, "scaling"))
     scale_cfg = dataclasses.replace(cfg2, n_grid=min(cfg2.n_grid, 200), refine=False)
     scaling = {f"{s:g}": v for s, v in example2_scaling(config.scales, scale_cfg).items()}
+    report(Stage(2, "done"))
     return LandscapeResult(config, r2, {"scaling": scaling})
 
 
@@ -138,7 +145,7 @@ SPEC = Experiment(
     name="landscape", help="Figures 1, 2, 5: cost landscapes of Examples 1-2",
     config_type=LandscapeConfig, presets={"default": LandscapeConfig}, run=run_landscape,
     summarise=summary, out_name=lambda c: f"landscape-example{int(c.example)}",
-    iterations=lambda c: 0,
+    iterations=lambda c: 2,  # the landscape, then its extra checks (Stage)
     shortcuts=(Shortcut("--example", "example", "Example 1 or 2", choices=lambda: [1, 2]),
                Shortcut("--quick", "quick", "coarse grids (for tests)", switch=True)),
     recordable=True)

@@ -137,6 +137,15 @@ def identifier(text: str, what: str) -> str:
 
 
 @dataclass(frozen=True)
+class Stage:
+    """What an experiment without search iterations reports to its progress callback:
+    stage ``m`` of its ``iterations(config)`` is done (``m = 0``: the work starts)."""
+
+    m: int
+    label: str
+
+
+@dataclass(frozen=True)
 class Companion:
     """A second experiment a flag adds to a run (``synthetic --theory``), written into the
     subdirectory ``subdir`` of the run's results."""

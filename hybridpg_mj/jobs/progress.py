@@ -97,7 +97,7 @@ class Ticker:
 
 class Progress:
     """``Progress(total, quiet, desc)``: the search callback's progress over ``total``
-    iterations; call it with each iterate, then :meth:`close`."""
+    iterations (or an experiment's stages); call it with each iterate, then :meth:`close`."""
 
     def __init__(self, total: int, quiet: bool, desc: str, *, stream: TextIO | None = None,
                  clock: Callable[[], float] = time.monotonic):
@@ -111,7 +111,9 @@ class Progress:
         if it.m == 0:  # K_0 is judged: the set-up is over, the iterations start
             self.ticker.start()
             return
-        self.ticker.step(f"runs searching {int(it.active.sum())}/{it.active.size}")
+        active = getattr(it, "active", None)  # a search iterate, or a Stage
+        self.ticker.step(f"runs searching {int(active.sum())}/{active.size}"
+                         if active is not None else f"next: {it.label}")
 
     def close(self) -> None:
         self.ticker.close()
