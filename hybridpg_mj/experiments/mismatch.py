@@ -25,7 +25,7 @@ import dataclasses
 import functools
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +36,6 @@ from hybridpg_mj.control.lqr import LQRError
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     check_memory,
-    check_run_settings,
     quantile,
 )
 from hybridpg_mj.experiments.pendulum import run_generator
@@ -44,10 +43,9 @@ from hybridpg_mj.experiments.protocol import SEARCH_SHORTCUTS, Experiment, ident
 from hybridpg_mj.experiments.task import (
     PLANT_SHORTCUTS,
     PRESETS,
+    PlantRunConfig,
     SysIdConfig,
-    TaskConfig,
     build_plant,
-    default_search,
     pin_model,
     plant_name,
     plant_notices,
@@ -58,66 +56,31 @@ from hybridpg_mj.experiments.task import (
 )
 from hybridpg_mj.plants import ModelError
 from hybridpg_mj.plants.model_error import FACTORS
-from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
+from hybridpg_mj.search import Iteration, Problem, SearchResult, policy_search
 from hybridpg_mj.search.reference import Optimum, multistart
-from hybridpg_mj.verdict import LocalModel, VerdictConfig, plant_local_model
+from hybridpg_mj.verdict import LocalModel, plant_local_model
 
 
 @dataclass(frozen=True)
-class MismatchConfig:
-    """Every setting of one mismatch sweep (saved whole in ``config.json``)."""
+class MismatchConfig(PlantRunConfig):
+    """Every setting of one mismatch sweep (saved whole in ``config.json``); the settings
+    every plant experiment shares are :class:`PlantRunConfig`'s."""
 
-    plant: str | None = "cartpole"
-    """Registered plant (``hybridpg plants``); null when ``model`` is set (the run
-    writes it so in ``config.json``)."""
-    model: str | None = None
-    """A user MJCF file."""
-    model_sha256: str | None = None
-    """sha256 of ``model``, set by the run (``config.json`` pins the file: a run from it
-    refuses a file that changed)."""
-    integrator: str | None = None
-    """Integrator used instead of RK4."""
-    preset: str = "default"
-    """Name of the search preset the settings came from."""
-    search: SearchConfig = field(default_factory=default_search)
-    """Search hyperparameters (the same for every point and the model-free runs)."""
     runs: int = 10
     """Hybrid runs per point, and model-free runs."""
-    seed: int = 0
-    """Root of every generator."""
-    task: TaskConfig = TaskConfig()
-    """x0, Q, R and the model-free box (null fields: the plant's task card)."""
+    sysid: SysIdConfig = SysIdConfig(noise=1e-5)
+    """Excitation and measurement noise of the ``lstsq`` points (``samples`` unused)."""
     parameters: tuple[str, ...] = ("pole_mass", "pole_length", "friction")
     """Model parameters swept (fields of ``model_error``)."""
     factors: tuple[float, ...] = (0.5, 0.8, 1.25, 2.0)
     """Factors of each parameter run with the search (1.0 is always run, once)."""
     sysid_samples: tuple[int, ...] = (10, 30, 100, 1000)
     """Identification sample counts run with the search (``lstsq`` points)."""
-    sysid: SysIdConfig = SysIdConfig(noise=1e-5)
-    """Excitation and measurement noise of the ``lstsq`` points (``samples`` unused)."""
     scan: tuple[float, ...] = tuple(float(f) for f in np.round(np.geomspace(0.05, 20, 49), 4))
     """Factors at which only the verdict on ``K_lin`` is taken (the stabilisation limits)."""
-    init_batch: int = 4096
-    """Candidate model-free gains drawn per batch."""
-    max_init_draws: int = 4_000_000
-    """Give up when this many candidates gave too few stabilising gains."""
-    threads: int | None = None
-    """Rollout threads (None: all cores)."""
-    verdict: VerdictConfig = VerdictConfig()
-    """How a gain is judged."""
-    k_star_scales: tuple[float, ...] = (1.0, 0.5, 0.7, 1.4, 2.0)
-    """K* is the lowest BFGS minimum from ``s · K_lin`` over these ``s`` (as in pendulum)."""
-    k_star_always: bool = False
-    """Try every start even when BFGS from the first converged (as in pendulum)."""
 
     def validate(self) -> None:
-        from hybridpg_mj.experiments.pendulum import PendulumConfig
-
-        check_run_settings(self.runs, self.seed, self.search)
-        PendulumConfig(plant=self.plant, model=self.model, integrator=self.integrator,
-                       task=self.task, verdict=self.verdict, threads=self.threads,
-                       runs=self.runs, search=self.search,
-                       k_star_scales=self.k_star_scales).validate()
+        self.validate_plant_run()
         for name in self.parameters:
             if name not in FACTORS:
                 raise InputError(f"parameters: {name!r} is not one of {', '.join(FACTORS)}")
@@ -127,9 +90,6 @@ class MismatchConfig:
         for k in self.sysid_samples:
             if not 1 <= k <= 10_000_000:
                 raise InputError(f"sysid_samples must be in [1, 1e7], got {k}")
-        if not 1 <= self.init_batch <= 1_000_000:
-            raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
-        self.sysid.validate()
         points = 1 + len(self.parameters) * len(self.factors) + len(self.sysid_samples) + 1
         check_memory("mismatch", points * self.runs, self.search.M, 6)
 

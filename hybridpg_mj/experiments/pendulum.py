@@ -33,10 +33,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +46,6 @@ from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     METHODS,
     check_memory,
-    check_run_settings,
     improvement,
     quantile,
     timing_record,
@@ -63,17 +61,17 @@ from hybridpg_mj.experiments.outcomes import (
     rate_intervals,
 )
 from hybridpg_mj.experiments.protocol import (
-    MAX_THREADS,
     SEARCH_SHORTCUTS,
     Experiment,
     Shortcut,
     identifier,
 )
-from hybridpg_mj.experiments.task import (
+from hybridpg_mj.experiments.task import (  # noqa: F401  (PendulumConfig's sub-configs)
     LINEAR_MODEL,
     LINEAR_MODELS,
     PLANT_SHORTCUTS,
     PRESETS,
+    PlantRunConfig,
     SysIdConfig,
     Task,
     TaskConfig,
@@ -90,44 +88,24 @@ from hybridpg_mj.experiments.task import (
     search_for,
 )
 from hybridpg_mj.plants import ModelError, Plant
-from hybridpg_mj.search import Iteration, Problem, SearchConfig, SearchResult, policy_search
+from hybridpg_mj.search import Iteration, Problem, SearchResult, policy_search
 from hybridpg_mj.search.reference import Optimum, best_known, multistart
 from hybridpg_mj.verdict import (
     FixedWindows,
     LocalModel,
-    VerdictConfig,
     fixed_windows,
     plant_local_model,
 )
 
 
 @dataclass(frozen=True)
-class PendulumConfig:
-    """Every setting of one pendulum experiment (saved whole in ``config.json``)."""
+class PendulumConfig(PlantRunConfig):
+    """Every setting of one pendulum experiment (saved whole in ``config.json``); the
+    settings every plant experiment shares are :class:`PlantRunConfig`'s."""
 
-    plant: str | None = "cartpole"
-    """Registered plant (a task card, ``hybridpg plants``); null when ``model`` is set (the run
-    writes it so in ``config.json``)."""
-    model: str | None = None
-    """A user MJCF file (every hinge/slide joint is state): overrides ``plant``."""
-    model_sha256: str | None = None
-    """sha256 of ``model``, set by the run (``config.json`` pins the file: a run from it
-    refuses a file that changed)."""
-    integrator: str | None = None
-    """Integrator used instead of RK4 (Euler, implicit, implicitfast; null: Euler)."""
-    preset: str = "default"
-    """Name of the search preset the settings came from."""
-    search: SearchConfig = field(default_factory=default_search)
-    """Search hyperparameters, the same for both methods."""
-    runs: int = 50
-    """Runs per method."""
-    seed: int = 0
-    """Root of every generator (``numpy.random.SeedSequence``)."""
     seeds: tuple[int, ...] | None = None
     """Several roots run into one result, ``runs`` runs per method each (the pooled rates
     and per-seed ones in the summary); null: ``seed`` alone."""
-    task: TaskConfig = TaskConfig()
-    """x0, Q, R and the model-free box (null fields: the plant's task card)."""
     linear_model: str = "fd"
     """Where (A, B) for K_lin come from: "fd" (finite differences of the true plant:
     mjd_transitionFD for MuJoCo), "lstsq" (least squares on ``sysid.samples`` one-step
@@ -136,59 +114,21 @@ class PendulumConfig:
     parameters are off by ``model_error``)."""
     model_error: ModelError = ModelError()
     """Factors on the nominal model's parameters (``linear_model = "nominal"`` only)."""
-    sysid: SysIdConfig = SysIdConfig()
-    """The identification of ``linear_model = "lstsq"``."""
-    init_batch: int = 4096
-    """Candidate model-free gains drawn per batch."""
-    max_init_draws: int = 4_000_000
-    """Give up when this many candidates gave too few stabilising gains."""
-    threads: int | None = None
-    """Rollout threads (None: all cores)."""
-    verdict: VerdictConfig = VerdictConfig()
-    """How a gain is judged; ``C(K)`` is the sum over ``verdict.horizon_s``."""
-    k_star_scales: tuple[float, ...] = (1.0, 0.5, 0.7, 1.4, 2.0)
-    """K* is the lowest BFGS minimum from ``s · K_lin`` over these ``s`` (the true
-    plant's K_lin; starts with an infinite cost are skipped; the starts after the first
-    only if BFGS from it stopped short, or ``k_star_always``), then from the best final
-    gain of the runs if that is lower (``summary.k_star_start`` says which)."""
-    k_star_always: bool = False
-    """Try every start of ``k_star_scales`` even when BFGS from the first converged."""
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
-        from hybridpg_mj.plants import PLANTS
-        from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
-
-        check_run_settings(self.runs, self.seed, self.search)
+        self.validate_plant_run()
         if self.seeds is not None:
             if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
                 raise InputError(f"seeds must be distinct integers >= 0 (and not empty), got "
                                  f"{list(self.seeds)}")
-        self.verdict.validate()
-        if self.model is None and self.plant not in PLANTS:
-            raise InputError(f"plant must be one of {', '.join(PLANTS)}, got {self.plant!r}")
-        if self.integrator is not None and self.integrator not in INTEGRATORS:
-            raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got "
-                             f"{self.integrator!r}")
         if self.linear_model not in LINEAR_MODELS:
             raise InputError(f"linear_model must be one of {', '.join(LINEAR_MODELS)}, got "
                              f"{self.linear_model!r}")
-        self.task.validate()
-        self.sysid.validate()
         self.model_error.validate()
         if not self.model_error.exact and self.linear_model != "nominal":
             raise InputError("model_error applies to linear_model = 'nominal' only (the "
                              "simulated plant is never changed)")
-        if not 1 <= self.init_batch <= 1_000_000:
-            raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
-        if not 1 <= self.max_init_draws <= 1_000_000_000:
-            raise InputError(f"max_init_draws must be in [1, 1e9], got {self.max_init_draws}")
-        if not self.k_star_scales or not all(
-                math.isfinite(s) and s > 0 for s in self.k_star_scales):
-            raise InputError(f"k_star_scales must be finite and > 0 (and not empty), got "
-                             f"{list(self.k_star_scales)}")
-        if self.threads is not None and not 1 <= self.threads <= MAX_THREADS:
-            raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
         n = len(self.task.x0) if self.task.x0 is not None else 6
         check_memory("pendulum", 2 * self.runs * len(self.root_seeds), self.search.M,
                      n * len(self.task.r or (1,)))

@@ -10,7 +10,7 @@ import dataclasses
 import math
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +21,7 @@ from hybridpg_mj.experiments.protocol import Shortcut, identifier
 from hybridpg_mj.plants import ModelError, Plant, TaskCard, task, user_card
 from hybridpg_mj.plants.tasks import default_x0, relative_box, sign_box
 from hybridpg_mj.search import Problem, SearchConfig
+from hybridpg_mj.verdict import VerdictConfig
 
 
 def paper_search() -> SearchConfig:
@@ -346,3 +347,74 @@ def pin_model(config):
         raise InputError(f"model {config.model} has sha256 {digest[:12]}..., not the "
                          f"{config.model_sha256[:12]}... of model_sha256: the file changed")
     return dataclasses.replace(config, model_sha256=digest, plant=None)
+
+
+@dataclass(frozen=True)
+class PlantRunConfig:
+    """The settings every experiment on a plant shares (the base of ``PendulumConfig`` and
+    ``MismatchConfig``; saved whole in ``config.json``)."""
+
+    plant: str | None = "cartpole"
+    """Registered plant (a task card, ``hybridpg plants``); null when ``model`` is set (the run
+    writes it so in ``config.json``)."""
+    model: str | None = None
+    """A user MJCF file (every hinge/slide joint is state): overrides ``plant``."""
+    model_sha256: str | None = None
+    """sha256 of ``model``, set by the run (``config.json`` pins the file: a run from it
+    refuses a file that changed)."""
+    integrator: str | None = None
+    """Integrator used instead of RK4 (Euler, implicit, implicitfast; null: Euler)."""
+    preset: str = "default"
+    """Name of the search preset the settings came from."""
+    search: SearchConfig = field(default_factory=lambda: default_search())
+    """Search hyperparameters, the same for every method."""
+    runs: int = 50
+    """Runs per method."""
+    seed: int = 0
+    """Root of every generator (``numpy.random.SeedSequence``)."""
+    task: TaskConfig = TaskConfig()
+    """x0, Q, R and the model-free box (null fields: the plant's task card)."""
+    sysid: SysIdConfig = SysIdConfig()
+    """The least-squares identification (``lstsq`` linear models)."""
+    init_batch: int = 4096
+    """Candidate model-free gains drawn per batch."""
+    max_init_draws: int = 4_000_000
+    """Give up when this many candidates gave too few stabilising gains."""
+    threads: int | None = None
+    """Rollout threads (None: the cores the process may run on)."""
+    verdict: VerdictConfig = VerdictConfig()
+    """How a gain is judged; ``C(K)`` is the sum over ``verdict.horizon_s``."""
+    k_star_scales: tuple[float, ...] = (1.0, 0.5, 0.7, 1.4, 2.0)
+    """K* is the lowest BFGS minimum from ``s · K_lin`` over these ``s`` (the true
+    plant's K_lin; starts with an infinite cost are skipped; the starts after the first
+    only if BFGS from it stopped short, or ``k_star_always``), then from the best final
+    gain of the runs if that is lower (``summary.k_star_start`` says which)."""
+    k_star_always: bool = False
+    """Try every start of ``k_star_scales`` even when BFGS from the first converged."""
+
+    def validate_plant_run(self) -> None:
+        """Raise :class:`InputError` naming the first bad shared setting."""
+        from hybridpg_mj.experiments.common import check_run_settings
+        from hybridpg_mj.experiments.protocol import MAX_THREADS
+        from hybridpg_mj.plants import PLANTS
+        from hybridpg_mj.plants.mujoco_plant import INTEGRATORS
+
+        check_run_settings(self.runs, self.seed, self.search)
+        self.verdict.validate()
+        if self.model is None and self.plant not in PLANTS:
+            raise InputError(f"plant must be one of {', '.join(PLANTS)}, got {self.plant!r}")
+        if self.integrator is not None and self.integrator not in INTEGRATORS:
+            raise InputError(f"integrator must be one of {', '.join(INTEGRATORS)}, got "
+                             f"{self.integrator!r}")
+        self.task.validate()
+        self.sysid.validate()
+        if not 1 <= self.init_batch <= 1_000_000:
+            raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
+        if not 1 <= self.max_init_draws <= 1_000_000_000:
+            raise InputError(f"max_init_draws must be in [1, 1e9], got {self.max_init_draws}")
+        if not self.k_star_scales or not all(
+                math.isfinite(s) and s > 0 for s in self.k_star_scales):
+            raise InputError(f"k_star_scales must be finite and > 0 (and not empty), got "
+                             f"{list(self.k_star_scales)}")
+        if self.threads is not None and not 1 <= self.threads <= MAX_THREADS:
+            raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
