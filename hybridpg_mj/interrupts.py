@@ -95,3 +95,13 @@ def report_interrupt(err: BaseException) -> int:
     print("hybridpg: interrupted" if status == 130 else "hybridpg: terminated",
           file=sys.stderr)
     return status
+
+
+def import_whole(name: str):
+    """``importlib.import_module(name)`` with SIGINT and SIGTERM held back until it is done:
+    a module imported where it is first used (scipy) is never left half-initialised by a
+    signal (which would surface later as an ``AttributeError`` or ``ImportError``)."""
+    import importlib
+
+    with deferred():
+        return importlib.import_module(name)

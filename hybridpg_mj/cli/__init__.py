@@ -81,13 +81,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``hybridpg`` (through :mod:`hybridpg_mj.__main__`); returns the exit
     status.  Ctrl-C: one line, 130; SIGTERM: one line, 143; either way the results directory
     being written is removed and the lock on ``--out`` released."""
-    from hybridpg_mj.interrupts import Terminated, report_interrupt, sigterm_raises
+    from hybridpg_mj.interrupts import Terminated, deferred, report_interrupt, sigterm_raises
 
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         with sigterm_raises():
             try:
-                parser = build_parser(argv)
+                with deferred():  # the subcommand's modules load whole or not at all
+                    parser = build_parser(argv)
                 args = parser.parse_args(argv)
                 if args.command is None:  # `hybridpg` alone: what it can do
                     parser.print_help()

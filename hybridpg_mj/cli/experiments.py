@@ -46,11 +46,14 @@ def shortcut_values(exp, args: argparse.Namespace) -> dict:
 
 
 def cmd_experiment(name: str, args: argparse.Namespace) -> int:
-    from hybridpg_mj import experiments, report
-    from hybridpg_mj.experiments.protocol import config_document, resolve_config
-    from hybridpg_mj.jobs.progress import Progress
-    from hybridpg_mj.jobs.run import run_experiment
-    from hybridpg_mj.jsonio import dumps
+    from hybridpg_mj.interrupts import deferred
+
+    with deferred():  # a signal during these imports is delivered after them
+        from hybridpg_mj import experiments, report
+        from hybridpg_mj.experiments.protocol import config_document, resolve_config
+        from hybridpg_mj.jobs.progress import Progress
+        from hybridpg_mj.jobs.run import run_experiment
+        from hybridpg_mj.jsonio import dumps
 
     exp = experiments.load(name)
     shortcuts = shortcut_values(exp, args)

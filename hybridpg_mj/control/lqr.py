@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.interrupts import import_whole
 
 
 class LQRError(InputError):
@@ -62,9 +63,8 @@ def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> LQRSoluti
     if not is_stabilizable(A, B):
         raise LQRError("(A, B) is not stabilisable: no linear gain makes A - B K stable")
     try:
-        import scipy.linalg  # here: the command line starts without loading scipy
-
-        P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+        # imported here: the command line starts without loading scipy
+        P = import_whole("scipy.linalg").solve_discrete_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as err:
         raise LQRError(f"the discrete Riccati equation failed: {err}") from None
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)

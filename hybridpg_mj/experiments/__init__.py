@@ -38,5 +38,8 @@ def load(name: str):
 
 def load_entry_point(entry_point: str):
     """The object an ``"module:attribute"`` string names (a companion's SPEC)."""
+    from hybridpg_mj.interrupts import deferred
+
     module, _, attr = entry_point.partition(":")
-    return getattr(importlib.import_module(module), attr)
+    with deferred():  # a signal never leaves numpy or MuJoCo half-imported
+        return getattr(importlib.import_module(module), attr)

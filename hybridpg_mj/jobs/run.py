@@ -78,8 +78,11 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
     with ResultsDir(out, force) as d:
         recorder = None
         if wants_recording:
-            from hybridpg_mj.record.recorders import open_recorder
-            from hybridpg_mj.record.sinks import sinks_from_args
+            from hybridpg_mj.interrupts import deferred
+
+            with deferred():  # rerun loads whole or not at all
+                from hybridpg_mj.record.recorders import open_recorder
+                from hybridpg_mj.record.sinks import sinks_from_args
 
             recorder = open_recorder(exp.name, sinks_from_args(rerun, d.path), config)
             if recorder.web_url and on_web_url is not None:

@@ -22,5 +22,9 @@ REPORTS: dict[str, str] = {
 
 
 def load(name: str) -> ModuleType:
-    """The report module of experiment ``name``."""
-    return importlib.import_module(REPORTS[name])
+    """The report module of experiment ``name`` (imported with SIGINT and SIGTERM held back,
+    so that a signal never leaves matplotlib half-imported)."""
+    from hybridpg_mj.interrupts import deferred
+
+    with deferred():
+        return importlib.import_module(REPORTS[name])

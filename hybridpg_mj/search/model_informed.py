@@ -45,6 +45,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hybridpg_mj.interrupts import import_whole
+
 MAX_HALVINGS = 30
 """The natural step is halved at most this often to keep the model's closed loop stable."""
 
@@ -61,10 +63,9 @@ def value_and_covariance(
     AK = A - B @ K
     if not spectral_radius(AK) < 1:
         return None
-    import scipy.linalg
-
-    P = scipy.linalg.solve_discrete_lyapunov(AK.T, Q + K.T @ R @ K)
-    S = scipy.linalg.solve_discrete_lyapunov(AK, Sigma0)
+    scipy_linalg = import_whole("scipy.linalg")
+    P = scipy_linalg.solve_discrete_lyapunov(AK.T, Q + K.T @ R @ K)
+    S = scipy_linalg.solve_discrete_lyapunov(AK, Sigma0)
     return 0.5 * (P + P.T), 0.5 * (S + S.T)
 
 
@@ -83,10 +84,9 @@ def model_gradient(
 def policy_iteration(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
                      K: np.ndarray) -> np.ndarray:
     """One policy-iteration step on the model: ``(R + Bᵀ P_K B)⁻¹ Bᵀ P_K A`` (stable K)."""
-    import scipy.linalg
-
+    scipy_linalg = import_whole("scipy.linalg")
     AK = A - B @ K
-    P = scipy.linalg.solve_discrete_lyapunov(AK.T, Q + K.T @ R @ K)
+    P = scipy_linalg.solve_discrete_lyapunov(AK.T, Q + K.T @ R @ K)
     return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
 
 

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybridpg_mj.interrupts import import_whole
+
 
 @dataclass(frozen=True)
 class Optimum:
@@ -55,9 +57,8 @@ def reference_optimum(
             out = (c[:d] - c[d:]) / (2 * h)
         return np.where(np.isfinite(out), out, 0.0)
 
-    import scipy.optimize
-
-    res = scipy.optimize.minimize(f, K0.ravel(), jac=g, method="BFGS", options={"gtol": gtol})
+    minimize = import_whole("scipy.optimize").minimize
+    res = minimize(f, K0.ravel(), jac=g, method="BFGS", options={"gtol": gtol})
     return Optimum(K=res.x.reshape(shape), cost=float(res.fun),
                    grad_norm=float(np.linalg.norm(g(res.x))), iterations=int(res.nit),
                    message=str(res.message), converged=bool(res.success))
