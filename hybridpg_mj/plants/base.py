@@ -26,6 +26,13 @@ class Simulator(abc.ABC):
     def set_state(self, X: np.ndarray) -> None:
         """Set the state of every system, ``X: (b, n)``, and clear the fault flags."""
 
+    def set_rows(self, rows: np.ndarray, X: np.ndarray) -> None:
+        """Set the state of systems ``rows`` to ``X: (len(rows), n)`` and clear their fault
+        flags, as :meth:`set_state` would; the other systems are untouched."""
+        full = self.state()
+        full[rows] = X
+        self.set_state(full)
+
     @abc.abstractmethod
     def state(self) -> np.ndarray:
         """Return a copy of the state, ``(b, n)``."""
@@ -104,6 +111,9 @@ class NumpySimulator(Simulator):
 
     def set_state(self, X: np.ndarray) -> None:
         self._X = np.array(np.broadcast_to(X, (self.batch, self._plant.n)), dtype=float)
+
+    def set_rows(self, rows: np.ndarray, X: np.ndarray) -> None:
+        self._X[rows] = X
 
     def state(self) -> np.ndarray:
         return self._X.copy()

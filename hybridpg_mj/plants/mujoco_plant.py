@@ -208,6 +208,15 @@ class MujocoSimulator(Simulator):
         self._warnings0 = self._warning_count().astype(np.int64)
         self._errors[:] = False
 
+    def set_rows(self, rows: np.ndarray, X: np.ndarray) -> None:
+        p = self._plant
+        rows = np.asarray(rows, dtype=np.int64)
+        self._sim.reset(rows, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self._qpos[np.ix_(rows, p.qpos_ids)] = X[:, : p.nq] + p.qpos_eq[p.qpos_ids]
+        self._qvel[np.ix_(rows, p.qvel_ids)] = X[:, p.nq :]
+        self._warnings0[rows] = self._warning_count()[rows]
+        self._errors[rows] = False
+
     def state(self) -> np.ndarray:
         x = np.take(self._sim.state, self._cols, axis=1)
         if not self._zero_offset:
