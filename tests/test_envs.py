@@ -1,0 +1,102 @@
+"""The tasks as Gymnasium environments: Gymnasium's own checker on every card, the return of
+K_lin equal to the engine's cost, and the vector environment equal to the single one step
+for step (next-step autoreset included)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import hybridpg_mj.envs as envs
+from hybridpg_mj.control import linearize, lqr
+from hybridpg_mj.plants import TASKS
+from hybridpg_mj.rollout import ClosedLoop
+
+
+def _buildable(card: str) -> bool:
+    try:
+        TASKS[card].build()
+    except Exception:  # an extra that is not installed (dm_control)
+        return False
+    return True
+
+
+CARDS = [c for c in TASKS if _buildable(c)]
+
+
+def test_every_card_has_an_id():
+    assert envs.IDS == [f"hybridpg/{c}-v0" for c in TASKS]
+    assert all(i in gym.registry for i in envs.IDS)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("card", CARDS)
+def test_check_env_passes(card):
+    env = gym.make(envs.env_id(card)).unwrapped
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset()
+    np.testing.assert_array_equal(obs, env.spec_.x0)
+
+
+@pytest.mark.parametrize("card", ["cartpole", "gym-inverted-pendulum"])
+def test_return_of_k_lin_is_minus_the_engine_cost(card):
+    env = envs.TaskEnv(card)
+    sp = env.spec_
+    A, B = linearize(sp.plant)
+    K = lqr(A, B, sp.Q, sp.R).K
+    obs, _ = env.reset()
+    total, steps, done = 0.0, 0, False
+    while not done:
+        # the engine clips -K x to the actuator's box; the env clips its action the same way
+        obs, reward, term, trunc, _ = env.step(-K @ obs)
+        total += reward
+        steps += 1
+        done = term or trunc
+    assert steps == sp.T and trunc and not term
+    loop = ClosedLoop(sp.plant, K, sp.x0, sp.Q, sp.R, threads=1)
+    loop.run(sp.T, final_term=False)
+    assert abs(-total - loop.cost[0]) <= 1e-12 * loop.cost[0]
+
+
+def test_termination_never_pays():
+    env = envs.TaskEnv("cartpole", horizon=200)
+    env.reset()
+    total, done = 0.0, False
+    while not done:
+        _, reward, term, trunc, _ = env.step(np.array([1e6]))  # push until it leaves the bound
+        total += reward
+        done = term or trunc
+    assert term
+    stay = envs.TaskEnv("cartpole", horizon=200)
+    obs, _ = stay.reset()
+    calm = sum(stay.step(np.zeros(1))[1] for _ in range(200))
+    assert total < calm
+
+
+def test_vector_env_equals_single_envs_step_for_step():
+    b, T = 4, 40
+    vec = gym.make_vec("hybridpg/cartpole-v0", num_envs=b, vectorization_mode="vector_entry_point",
+                       horizon=T)
+    singles = [envs.TaskEnv("cartpole", horizon=T) for _ in range(b)]
+    sp = singles[0].spec_
+    A, B = linearize(sp.plant)
+    K = lqr(A, B, sp.Q, sp.R).K
+    gains = K[None] * np.array([1.0, 0.9, 1.2, -3.0])[:, None, None]  # the last one falls
+    obs_v, _ = vec.reset()
+    obs_s = np.stack([e.reset()[0] for e in singles])
+    done = np.zeros(b, dtype=bool)
+    terminated_somewhere = False
+    for _ in range(3 * T):
+        act = -(gains * obs_v[:, None, :]).sum(axis=-1)  # the same arithmetic per row
+        obs_v, rew_v, term_v, trunc_v, _ = vec.step(act)
+        for i, e in enumerate(singles):
+            if done[i]:  # next-step autoreset: the action is ignored, the episode restarts
+                o, r, te, tr = e.reset()[0], 0.0, False, False
+            else:
+                o, r, te, tr, _ = e.step(-(gains[i] * obs_s[i][None, :]).sum(axis=-1))
+            obs_s[i] = o
+            assert rew_v[i] == r and term_v[i] == te and trunc_v[i] == tr
+            done[i] = te or tr
+            terminated_somewhere |= te
+        np.testing.assert_array_equal(obs_v, obs_s)
+    assert terminated_somewhere
