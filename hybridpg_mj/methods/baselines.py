@@ -1,0 +1,192 @@
+"""Baselines from well-kept libraries, on the same oracle and budget as the policy search.
+
+* ``cma-es``: CMA-ES (``cma``, ask/tell), the incumbent is the best gain evaluated;
+* ``nelder-mead``, ``powell``: scipy's derivative-free ``minimize``;
+* ``random-search``: plain (1+λ) random search with a fixed step.
+
+Every method sees ``Ĉ(K)`` over the task's horizon; a diverged rollout (``inf``) is given
+the cost :data:`FAILED_COST`, so that every method ranks it last without arithmetic on
+infinities.  Each reports its incumbent, the gain with the lowest sampled cost so far.
+Step sizes are relative to the start gain's root-mean-square entry, so one setting serves
+plants whose gains differ in scale.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybridpg_mj.methods.protocol import BudgetExhausted, MethodSpec, Oracle, positive
+
+FAILED_COST = 1e30
+"""The cost a method sees for a rollout that diverged."""
+
+
+class Incumbent:
+    """The best gain evaluated so far and its sampled cost (what every baseline reports)."""
+
+    def __init__(self, oracle: Oracle, K0: np.ndarray):
+        self.oracle = oracle
+        self.K = np.array(K0, dtype=float)
+        self.cost = np.inf
+
+    def costs(self, K: np.ndarray) -> np.ndarray:
+        """Finite sampled costs ``(b,)`` of ``K: (b, p, n)``; keeps the best."""
+        c = np.asarray(self.oracle.cost(K), dtype=float)
+        c = np.where(np.isfinite(c), c, FAILED_COST)
+        best = int(np.argmin(c))
+        if c[best] < self.cost:
+            self.K, self.cost = np.array(K[best]), float(c[best])
+        return c
+
+    def flat(self, k: np.ndarray) -> float:
+        """The cost of one flat gain ``(p·n,)`` (for scipy)."""
+        return float(self.costs(np.asarray(k, float).reshape(1, self.oracle.p, self.oracle.n))[0])
+
+
+def scale(K0: np.ndarray) -> float:
+    """Root-mean-square entry of ``K0`` (1 for a zero gain)."""
+    s = float(np.sqrt(np.mean(np.square(K0))))
+    return s if s > 0 else 1.0
+
+
+@dataclass(frozen=True)
+class CMASettings:
+    """CMA-ES (Hansen's ``cma``)."""
+
+    sigma: float = 0.1
+    """Initial step size, relative to the start gain's rms entry."""
+    popsize: int = 0
+    """Candidates per generation (0: cma's default 4 + 3 ln d)."""
+
+    def validate(self) -> None:
+        positive("sigma", self.sigma)
+        if self.popsize < 0 or self.popsize == 1:
+            raise ValueError(f"popsize must be 0 (default) or >= 2, got {self.popsize}")
+
+
+def cma_es(oracle: Oracle, K0: np.ndarray, s: CMASettings, rng: np.random.Generator,
+           callback: Callable[[np.ndarray], None]) -> np.ndarray:
+    import cma
+
+    inc = Incumbent(oracle, K0)
+    opts = {"randn": lambda *shape: rng.standard_normal(shape), "seed": float("nan"),
+            "verbose": -9, "verb_log": 0, "verb_disp": 0, "maxfevals": np.inf,
+            "tolfun": 0.0, "tolfunhist": 0.0, "tolx": 1e-14}
+    if s.popsize:
+        opts["popsize"] = s.popsize
+    es = cma.CMAEvolutionStrategy(np.ravel(K0), s.sigma * scale(K0), opts)
+    try:
+        while not es.stop():
+            X = np.array(es.ask())
+            es.tell(list(X), list(inc.costs(X.reshape(-1, oracle.p, oracle.n))))
+            callback(inc.K)
+    except BudgetExhausted:
+        pass
+    return inc.K
+
+
+@dataclass(frozen=True)
+class SimplexSettings:
+    """scipy's Nelder–Mead."""
+
+    step: float = 0.05
+    """Initial simplex: each entry moved by this fraction of itself (scipy's rule; the
+    rms entry times it for a zero entry)."""
+    adaptive: bool = True
+    """Gao and Han's dimension-adapted coefficients."""
+
+    def validate(self) -> None:
+        positive("step", self.step)
+
+
+def nelder_mead(oracle: Oracle, K0: np.ndarray, s: SimplexSettings, rng: np.random.Generator,
+                callback: Callable[[np.ndarray], None]) -> np.ndarray:
+    from scipy.optimize import minimize
+
+    inc = Incumbent(oracle, K0)
+    k0 = np.ravel(K0).astype(float)
+    simplex = np.vstack([k0] + [k0 + np.eye(k0.size)[i] * (s.step * k0[i] if k0[i] else
+                                                            s.step * scale(K0))
+                                for i in range(k0.size)])
+    try:
+        minimize(inc.flat, k0, method="Nelder-Mead", callback=lambda *_: callback(inc.K),
+                 options={"initial_simplex": simplex, "adaptive": s.adaptive,
+                          "maxfev": 10**12, "maxiter": 10**12, "xatol": 1e-12, "fatol": 0.0})
+    except BudgetExhausted:
+        pass
+    return inc.K
+
+
+@dataclass(frozen=True)
+class PowellSettings:
+    """scipy's Powell (coordinate line searches by Brent's method)."""
+
+    xtol: float = 1e-6
+    """Line-search tolerance on the gain entries, relative to the start's rms entry."""
+
+    def validate(self) -> None:
+        positive("xtol", self.xtol)
+
+
+def powell(oracle: Oracle, K0: np.ndarray, s: PowellSettings, rng: np.random.Generator,
+           callback: Callable[[np.ndarray], None]) -> np.ndarray:
+    from scipy.optimize import minimize
+
+    inc = Incumbent(oracle, K0)
+    try:
+        minimize(inc.flat, np.ravel(K0).astype(float), method="Powell",
+                 callback=lambda *_: callback(inc.K),
+                 options={"maxfev": 10**12, "maxiter": 10**12, "ftol": 0.0,
+                          "xtol": s.xtol * scale(K0)})
+    except BudgetExhausted:
+        pass
+    return inc.K
+
+
+@dataclass(frozen=True)
+class RandomSearchSettings:
+    """(1+λ) random search: λ Gaussian perturbations of the incumbent, keep the best."""
+
+    sigma: float = 0.02
+    """Standard deviation of each entry's perturbation, relative to the start's rms entry."""
+    candidates: int = 8
+    """λ, perturbations per iteration (one batch)."""
+
+    def validate(self) -> None:
+        positive("sigma", self.sigma)
+        if self.candidates < 1:
+            raise ValueError(f"candidates must be >= 1, got {self.candidates}")
+
+
+def random_search(oracle: Oracle, K0: np.ndarray, s: RandomSearchSettings,
+                  rng: np.random.Generator, callback: Callable[[np.ndarray], None]
+                  ) -> np.ndarray:
+    inc = Incumbent(oracle, K0)
+    step = s.sigma * scale(K0)
+    try:
+        inc.costs(np.asarray(K0, float)[None])
+        while True:
+            cand = inc.K[None] + step * rng.standard_normal((s.candidates, *inc.K.shape))
+            inc.costs(cand)
+            callback(inc.K)
+    except BudgetExhausted:
+        pass
+    return inc.K
+
+
+CMA_ES = MethodSpec("cma-es", "CMA-ES (the cma package), ask/tell", cma_es, CMASettings,
+                    available=lambda: _has("cma"))
+NELDER_MEAD = MethodSpec("nelder-mead", "scipy.optimize.minimize, Nelder-Mead", nelder_mead,
+                         SimplexSettings)
+POWELL = MethodSpec("powell", "scipy.optimize.minimize, Powell", powell, PowellSettings)
+RANDOM_SEARCH = MethodSpec("random-search", "plain (1+lambda) random search, fixed step",
+                           random_search, RandomSearchSettings)
+
+
+def _has(module: str) -> bool:
+    from importlib.util import find_spec
+
+    return find_spec(module) is not None
