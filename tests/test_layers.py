@@ -1,8 +1,8 @@
 """The rooms of the package and who may use whom (every import, also those inside
 functions, read from the source with ``ast``):
 
-    cli -> jobs -> (report, record) -> experiments -> core (plants, control, rollout,
-    verdict, search, bench) -> base (errors, jsonio, config, interrupts)
+    cli -> jobs -> (report, record) -> experiments -> methods -> envs -> core (plants,
+    control, rollout, verdict, search, bench) -> base (errors, jsonio, config, interrupts)
 
 ``files`` (the disk) is used by jobs, report, record and the command line, never by the
 experiments or the core.  No module imports itself back through others (no cycles), and the
@@ -22,11 +22,14 @@ ALLOWED = {
     "base": {"base"},
     "core": {"base", "core"},
     "files": {"base", "files"},
-    "experiments": {"base", "core", "experiments"},
-    "report": {"base", "core", "experiments", "files", "report"},
+    "envs": {"base", "core", "envs"},
+    "methods": {"base", "core", "envs", "methods"},
+    "experiments": {"base", "core", "envs", "methods", "experiments"},
+    "report": {"base", "core", "methods", "experiments", "files", "report"},
     "record": {"base", "core", "experiments", "files", "record"},
     "jobs": {"base", "core", "experiments", "files", "report", "record", "jobs"},
-    "cli": {"base", "core", "experiments", "files", "report", "record", "jobs", "cli"},
+    "cli": {"base", "core", "methods", "experiments", "files", "report", "record", "jobs",
+            "cli"},
     "__main__": {"base", "cli", "__main__"},
 }
 
@@ -103,7 +106,10 @@ def test_no_cycles():
 FORBIDDEN_IN_COMPUTE = {"argparse", "tqdm", "matplotlib", "rerun", "pyarrow"}
 
 
-@pytest.mark.parametrize("name", [n for n in modules() if room(n) in ("experiments", "core")])
+COMPUTE = ("experiments", "methods", "envs", "core")
+
+
+@pytest.mark.parametrize("name", [n for n in modules() if room(n) in COMPUTE])
 def test_compute_rooms_do_no_io(name):
     tree = ast.parse(modules()[name].read_text())
     used = set()

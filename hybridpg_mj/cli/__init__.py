@@ -26,6 +26,8 @@ TOOLS: dict[str, tuple[str, str]] = {
                "the registered plants and their task cards"),
     "bench": ("hybridpg_mj.cli.tools:register_bench",
               "engine vs open-loop vs Python-loop env-steps/s"),
+    "methods": ("hybridpg_mj.cli.methods:register",
+                "the registered search methods and their settings"),
 }
 AFTER: dict[str, tuple[str, str]] = {
     "sweep": ("hybridpg_mj.cli.sweep:register",

@@ -17,6 +17,7 @@ EXPERIMENTS: dict[str, str] = {
     "synthetic": "hybridpg_mj.experiments.synthetic:SPEC",
     "mismatch": "hybridpg_mj.experiments.mismatch:SPEC",
     "landscape": "hybridpg_mj.experiments.landscape:SPEC",
+    "benchmark": "hybridpg_mj.experiments.benchmark:SPEC",
 }
 """Experiment name -> ``"module:attribute"`` of its :class:`Experiment`."""
 
@@ -25,6 +26,7 @@ HELP: dict[str, str] = {
     "synthetic": "Figure 3: hybrid vs model-free over the scale of f",
     "mismatch": "hybrid warm starts from wrong or identified models",
     "landscape": "Figures 1, 2, 5: cost landscapes of Examples 1-2",
+    "benchmark": "the leaderboard: tasks x methods x starts x seeds",
 }
 """One line per experiment, for listings that must not import it (``hybridpg --help``)."""
 

@@ -134,3 +134,20 @@ def rate_intervals(stabilised: np.ndarray, outcomes: np.ndarray) -> dict:
     return {"stabilised_rate": wilson(int(np.sum(stabilised)), n),
             "certified_rate": wilson(int(np.sum(outcomes == "converged")), n),
             "outcomes": {name: wilson(int(np.sum(outcomes == name)), n) for name in OUTCOMES}}
+
+
+# ----------------------------------------------------------------------------- curves
+
+
+def samples_to_fraction(samples: np.ndarray, cost: np.ndarray, c_lin: float, c_star: float,
+                        fraction: float = 0.98) -> float:
+    """Samples at the first report whose ``C_lin − C`` reaches ``fraction`` of ``C_lin −
+    C*`` (``inf`` if none)."""
+    reached = (c_lin - cost) >= fraction * (c_lin - c_star)
+    return float(samples[np.argmax(reached)]) if reached.any() else np.inf
+
+
+def on_grid(samples: np.ndarray, cost: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """``C`` of the last report at or before each grid point ``(g,)`` (a step function)."""
+    idx = np.searchsorted(samples, grid, side="right") - 1
+    return np.where(idx >= 0, cost[np.maximum(idx, 0)], np.inf)

@@ -17,6 +17,7 @@ REPORTS: dict[str, str] = {
     "mismatch": "hybridpg_mj.report.mismatch",
     "landscape": "hybridpg_mj.report.landscape",
     "theory": "hybridpg_mj.report.theory",
+    "benchmark": "hybridpg_mj.report.benchmark",
 }
 """Experiment name -> its report module (imported when used: matplotlib is slow to load)."""
 

@@ -1,0 +1,51 @@
+"""``hybridpg methods [--json]``: the registered search methods and their settings."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from hybridpg_mj.cli import flags
+
+
+def register(sub, name: str, help: str) -> None:
+    p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
+    p.add_argument("--json", action="store_true",
+                   help="print the listing as one JSON object (name -> description)")
+    p.set_defaults(func=cmd_methods)
+
+
+def describe(name: str) -> dict:
+    """A method's entry: where it comes from, whether it can run, its settings."""
+    from hybridpg_mj import methods
+    from hybridpg_mj.config import field_docs, to_dict
+
+    target, source = methods.registry()[name]
+    spec = methods.load(name)
+    default = spec.settings()
+    docs = field_docs(spec.settings_type)
+    values = to_dict(default)
+    return {"help": spec.help, "source": source, "entry_point": target,
+            "available": bool(spec.available()),
+            "install": f"pip install 'hybridpg_mj[{spec.requires}]'" if spec.requires else None,
+            "vectorised": spec.batched is not None, "uses_env": spec.uses_env,
+            "presets": sorted({"default", *spec.presets}),
+            "settings": {f.name: {"default": values[f.name], "doc": docs.get(f.name, "")}
+                         for f in dataclasses.fields(spec.settings_type)}}
+
+
+def cmd_methods(args: argparse.Namespace) -> int:
+    from hybridpg_mj import methods
+    from hybridpg_mj.jsonio import dumps
+
+    listing = {name: describe(name) for name in methods.registry()}
+    if args.json:
+        print(dumps(listing, indent=2))
+        return 0
+    for name, d in listing.items():
+        state = "" if d["available"] else f"  (not installed: {d['install']})"
+        print(f"{name:<16} {d['help']}{state}")
+        print(f"{'':<16} {d['source']}: {d['entry_point']}; presets: {', '.join(d['presets'])}")
+        for key, s in d["settings"].items():
+            print(f"{'':<18} {key} = {dumps(s['default'])}  {s['doc']}")
+    return 0
