@@ -156,7 +156,8 @@ def test_a_trash_directory_is_put_back_when_out_is_missing(capsys, tmp_path):
     dead.wait()
     out = tmp_path / "res"
     old_result(out)
-    out.rename(tmp_path / f".res.trash-{dead.pid}-0123abcd")
+    token = json.loads((out / ".hybridpg-results").read_text())["token"]
+    out.rename(tmp_path / f".res.trash-{dead.pid}-{token}")
     check_out_dir(out, True)
     _, err = capsys.readouterr()
     assert "restored" in err and err.count("\n") == 1

@@ -40,7 +40,14 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if module is None or not hasattr(module, "redraw"):
         raise InputError(f"{d}: plot knows pendulum, synthetic and landscape results, "
                          f"not {kind!r}")
-    paths = module.redraw(d, traces=args.traces)
+    from hybridpg_mj.files.outdir import updating
+
+    with updating(d):
+        try:
+            paths = module.redraw(d, traces=args.traces)
+        except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError) as err:
+            raise InputError(f"{d}: cannot redraw from its files ({type(err).__name__}: "
+                             f"{' '.join(str(err).split())[:200]})") from None
     print("\n".join(str(p) for p in paths))
     return 0
 

@@ -25,6 +25,7 @@ half-removed.  POSIX only (``fcntl``).
 from __future__ import annotations
 
 import atexit
+import contextlib
 import ctypes
 import errno
 import fcntl
@@ -33,7 +34,9 @@ import os
 import re
 import secrets
 import shutil
+import stat
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -85,12 +88,42 @@ def _resolve(out: Path) -> Path:
     return out
 
 
+def read_marker(path: Path) -> dict | None:
+    """The marker of a directory this tool wrote (tool, version, token, files), or None; a
+    marker that is a link is not one."""
+    m = Path(path) / MARKER
+    try:
+        if m.is_symlink():
+            return None
+        data = json.loads(m.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and data.get("tool") == TOOL else None
+
+
 def is_results_dir(path: Path) -> bool:
     """Whether ``path`` holds the marker of a directory this tool wrote."""
-    try:
-        return json.loads((Path(path) / MARKER).read_text()).get("tool") == TOOL
-    except (OSError, ValueError, AttributeError):
-        return False
+    return read_marker(path) is not None
+
+
+def foreign_files(path: Path) -> list[str]:
+    """Entries of a results directory that the run that wrote it did not write (a marker
+    without its list of files, from an earlier version, vouches for everything)."""
+    marker = read_marker(path) or {}
+    written = marker.get("files")
+    if not isinstance(written, list):
+        return []
+    known = {MARKER, *written}
+    return sorted(rel for rel in _tree(path) if rel not in known)
+
+
+def _tree(path: Path) -> list[str]:
+    """Every file, link and directory under ``path``, relative, without following links."""
+    out = []
+    for root, dirs, files in os.walk(path, followlinks=False):
+        for name in dirs + files:
+            out.append(os.path.relpath(os.path.join(root, name), path))
+    return out
 
 
 def check_target(out: Path, force: bool) -> None:
@@ -105,6 +138,12 @@ def check_target(out: Path, force: bool) -> None:
                          f"choose another --out")
     if not force:
         raise InputError(f"--out {out} holds earlier results; pass --force to replace them")
+    foreign = foreign_files(out)
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3
+                                          else "")
+        raise InputError(f"--out {out} holds files hybridpg did not write ({shown}): move them "
+                         f"or choose another --out")
 
 
 # ----------------------------------------------------------------------------- the lock
@@ -132,9 +171,19 @@ class OutLock:
                 self.out.parent.mkdir(parents=True, exist_ok=True)
                 self._made = missing
                 try:
-                    fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+                    fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW
+                                 | os.O_NONBLOCK, 0o644)
                 except FileNotFoundError:  # a parent was removed by a run that just ended
                     continue
+                except OSError as err:  # ELOOP: a symbolic link planted where the lock goes
+                    self._remove_made()
+                    raise InputError(f"--out {self.out}: the lock {self.path} is a symbolic "
+                                     f"link or not a file ({err.strerror}); remove it") from None
+                if not stat.S_ISREG(os.fstat(fd).st_mode):
+                    os.close(fd)
+                    self._remove_made()
+                    raise InputError(f"--out {self.out}: the lock {self.path} is not a regular "
+                                     f"file; remove it")
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except BlockingIOError:
@@ -197,13 +246,36 @@ def release_out_locks() -> None:
 atexit.register(release_out_locks)
 
 
+@contextlib.contextmanager
+def updating(path: Path) -> Iterator[Path]:
+    """Rewrite files inside a finished results directory (``hybridpg plot``): refused unless
+    this tool wrote it, under the same lock as a run into it; the block runs with SIGINT
+    and SIGTERM held back."""
+    path = Path(path).expanduser().resolve()
+    if not path.is_dir() or not is_results_dir(path):
+        raise InputError(f"{path} is not a results directory written by hybridpg (no "
+                         f"{MARKER} in it)")
+    lock = OutLock(path)
+    lock.acquire()
+    try:
+        with deferred():
+            yield path
+    finally:
+        lock.release()
+
+
 # ----------------------------------------------------------------------------- leftovers
 
 
 def _leftover_pattern(name: str) -> re.Pattern:
-    """``.NAME.partial-PID-TOKEN`` and ``.NAME.trash-PID-TOKEN``; also the ``.NAME.partial-XXXX``
-    of versions before the lock (no PID)."""
-    return re.compile(rf"\.{re.escape(name)}\.(?:(partial|trash)-(\d+)-[0-9a-f]+|partial-\w+)")
+    """``.NAME.partial-PID-TOKEN`` and ``.NAME.trash-PID-TOKEN``."""
+    return re.compile(rf"\.{re.escape(name)}\.(partial|trash)-(\d+)-([0-9a-f]{{8}})")
+
+
+def _proven(entry: Path, token: str) -> bool:
+    """Whether ``entry`` is a directory this tool made: its own marker names its token."""
+    marker = read_marker(entry)
+    return marker is not None and marker.get("token") == token
 
 
 def _alive(pid: int) -> bool:
@@ -227,11 +299,18 @@ def _remove_stale(out: Path) -> None:
         match = pattern.fullmatch(entry.name)
         if match is None or entry.is_symlink() or not entry.is_dir():
             continue
-        kind, pid = match.group(1), int(match.group(2)) if match.group(2) else None
+        kind, pid, token = match.group(1), int(match.group(2)), match.group(3)
         if pid == os.getpid():
             continue
-        if pid is not None and _alive(pid):
+        if _alive(pid):
             kept.append(f"{entry.name} (pid {pid} is running)")
+            continue
+        if not _proven(entry, token):
+            try:  # an empty one loses nothing (a run killed before its marker was written)
+                entry.rmdir()
+                removed.append(entry.name)
+            except OSError:
+                kept.append(f"{entry.name} (no marker of hybridpg with its token)")
             continue
         with deferred():
             if kind == "trash" and not out.exists() and is_results_dir(entry):
@@ -268,16 +347,25 @@ class ResultsDir:
         self.path: Path | None = None
 
     def _sibling(self, kind: str) -> Path:
-        token = secrets.token_hex(4)
-        return self.out.parent / f".{self.out.name}.{kind}-{os.getpid()}-{token}"
+        self.token = secrets.token_hex(4)
+        return self.out.parent / f".{self.out.name}.{kind}-{os.getpid()}-{self.token}"
+
+    def _mark(self, files: list[str] | None = None) -> None:
+        """The marker: tool, version, the directory's token and, at commit, its files."""
+        assert self.path is not None
+        data: dict = {"tool": TOOL, "version": __version__, "token": self.token}
+        if files is not None:
+            data["files"] = files
+        tmp = self.path / f"{MARKER}.tmp"
+        tmp.write_text(json.dumps(data) + "\n")
+        tmp.replace(self.path / MARKER)
 
     def __enter__(self) -> ResultsDir:
         try:
             with deferred():
                 self.path = self._sibling("partial")
                 self.path.mkdir()
-            (self.path / MARKER).write_text(
-                json.dumps({"tool": TOOL, "version": __version__}) + "\n")
+                self._mark()
         except BaseException:
             self._discard()
             raise
@@ -305,8 +393,12 @@ class ResultsDir:
         assert self.path is not None
         check_target(self.out, self.force)  # files may have appeared while we computed
         with deferred():
+            self._mark(sorted(rel for rel in _tree(self.path) if rel != MARKER))
             if self.out.is_dir() and any(self.out.iterdir()):
+                old = read_marker(self.out) or {}
                 trash = self._sibling("trash")
+                if old.get("token"):  # the old directory keeps its own token in its name
+                    trash = trash.with_name(trash.name[: -len(self.token)] + old["token"])
                 if _exchange(self.path, self.out):  # self.path now names the old results
                     self.path.rename(trash)
                 else:

@@ -91,11 +91,15 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
             notice(line)
         res = exp.run(config, CallbackList([progress, recorder]))
         side_res = side[0].run(side[1], None) if side is not None else None
-        summary = report.load(exp.name).write(res, d)
-        side_summary = None
-        if side_res is not None:
-            side_summary = report.load(side[0].name).write(side_res, d.sub(exp.companion.subdir))
-        if recorder is not None:
-            recorder.finish(res, summary, doc)
+        from hybridpg_mj.interrupts import deferred
+
+        with deferred():  # a signal while the files are written is delivered after them
+            summary = report.load(exp.name).write(res, d)
+            side_summary = None
+            if side_res is not None:
+                side_summary = report.load(side[0].name).write(side_res,
+                                                               d.sub(exp.companion.subdir))
+            if recorder is not None:
+                recorder.finish(res, summary, doc)
     return RunOutcome(Path(out), summary, side_summary,
                       recorder.web_url if recorder is not None else None, res)

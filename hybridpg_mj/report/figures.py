@@ -23,12 +23,29 @@ FORMATS = ("png", "pdf")
 
 def save(fig, stem: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     """Save ``fig`` as ``stem.<format>`` for each format (PDFs without a creation date, so
-    the same figure gives the same bytes); close it; return the paths."""
+    the same figure gives the same bytes); close it; return the paths.
+
+    Each file is written beside its name and renamed over it, with SIGINT and SIGTERM held
+    back: a figure is whole or absent, and a link at its name is replaced, never followed.
+    """
+    import os
+    import secrets
+
+    from hybridpg_mj.interrupts import deferred
+
     paths = []
     for fmt in formats:
         path = Path(f"{stem}.{fmt}")
         meta = {"CreationDate": None} if fmt == "pdf" else {"Software": None}
-        fig.savefig(path, dpi=120, metadata=meta)
+        tmp = path.with_name(f".{path.name}.tmp-{secrets.token_hex(4)}")
+        with deferred():
+            try:
+                with open(tmp, "xb") as fh:  # O_EXCL: never through a planted link
+                    fig.savefig(fh, format=fmt, dpi=120, metadata=meta)
+                os.replace(tmp, path)
+            finally:
+                if tmp.exists():
+                    tmp.unlink()
         paths.append(path)
     plt.close(fig)
     return paths
