@@ -131,18 +131,26 @@ def load_file(path: Path) -> dict:
     """A TOML or JSON config file as a dict (``.toml`` is TOML, anything else JSON)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as err:
         raise InputError(f"--config {path}: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise InputError(f"--config {path}: not UTF-8 text (byte {err.start})") from None
     try:
         if path.suffix == ".toml":
             import tomllib
 
-            return tomllib.loads(text)
-        return json.loads(text)
-    except (ValueError, TypeError) as err:
+            data = tomllib.loads(text)
+        else:
+            data = json.loads(text)
+    except (ValueError, TypeError, RecursionError) as err:
         raise InputError(f"--config {path}: not valid {path.suffix[1:] or 'JSON'}: "
-                         f"{str(err).splitlines()[0]}") from None
+                         f"{str(err).splitlines()[0] if str(err) else type(err).__name__}"
+                         ) from None
+    if not isinstance(data, dict):
+        raise InputError(f"--config {path}: must hold one table/object of settings, not a "
+                         f"{type(data).__name__}")
+    return data
 
 
 def field_docs(cls: type) -> dict[str, str]:

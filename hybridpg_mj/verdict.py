@@ -93,6 +93,9 @@ class VerdictConfig:
             if not (math.isfinite(value) and value > 0) and not (name == "bound"
                                                                 and value == math.inf):
                 raise InputError(f"verdict.{name} must be finite and > 0, got {value}")
+        if self.max_horizon_s > MAX_HORIZON_S:
+            raise InputError(f"verdict.max_horizon_s must be <= {MAX_HORIZON_S:g} s, got "
+                             f"{self.max_horizon_s}")
         if self.max_horizon_s < self.horizon_s:
             raise InputError(f"verdict.max_horizon_s ({self.max_horizon_s}) must be >= "
                              f"verdict.horizon_s ({self.horizon_s})")
@@ -106,6 +109,10 @@ class VerdictConfig:
         W = max(1, round(self.chunk_s / dt))
         chunks = max(0, math.floor((self.max_horizon_s - self.horizon_s) / self.chunk_s + 1e-9))
         return T, W, chunks
+
+
+MAX_HORIZON_S = 1e5
+"""The longest horizon (s) a verdict may extend to (2 M steps of 0.05 s per loop)."""
 
 
 # ----------------------------------------------------------------------------- local model

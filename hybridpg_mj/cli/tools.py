@@ -156,9 +156,18 @@ def cmd_cost(args: argparse.Namespace) -> int:
     return 0
 
 
+BENCH_MAX_STEPS = 2e8
+"""Most env-steps ``bench`` simulates per engine (batch x steps)."""
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from hybridpg_mj.bench import run_bench
 
+    if args.batch * args.steps > BENCH_MAX_STEPS:  # three engines, one a Python loop
+        raise InputError(f"bench: --batch {args.batch} x --steps {args.steps} = "
+                         f"{args.batch * args.steps:.2g} env-steps per engine, above "
+                         f"{BENCH_MAX_STEPS:.0e} (the Python loop alone would take hours); "
+                         f"make them smaller")
     plant = make_plant("cartpole")
     out = run_bench(plant, batch=args.batch, steps=args.steps, threads=args.threads)
     if args.json:

@@ -39,7 +39,7 @@ from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import linearize
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments import pendulum
-from hybridpg_mj.experiments.common import check_memory
+from hybridpg_mj.experiments.common import check_memory, check_work
 from hybridpg_mj.experiments.outcomes import (
     bootstrap_median,
     median,
@@ -118,6 +118,9 @@ class BenchmarkConfig:
     """How a gain is judged (``horizon_s``: each task card's unless set here)."""
     init_batch: int = 4096
     """Candidate model-free gains drawn per batch."""
+    max_env_steps: float = 2e10
+    """Refuse, before any work, a config whose estimated env-steps exceed this (about 9 h at
+    600 k steps/s); raise it to run a larger one."""
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting (also unknown methods)."""
@@ -157,8 +160,11 @@ class BenchmarkConfig:
         if not 1 <= self.init_batch <= 1_000_000:
             raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
         self.verdict.validate()
-        check_memory("benchmark", len(self.tasks) * len(self.methods) * len(self.starts)
-                     * len(self.seeds) * self.runs, 1000, 36)
+        runs = len(self.tasks) * len(self.methods) * len(self.starts) * len(self.seeds) \
+            * self.runs
+        check_memory("benchmark", runs, 1000, 36)
+        # the search's samples and about as many again for judging its reports
+        check_work("benchmark", 2.0 * runs * (self.budget or 1_152_000), self.max_env_steps)
 
 
 def quick_config() -> BenchmarkConfig:

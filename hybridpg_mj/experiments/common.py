@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from hybridpg_mj.errors import InputError
@@ -58,6 +60,45 @@ def check_memory(what: str, runs: int, iterations: int, d: int) -> None:
         raise InputError(f"{what}: {runs} runs x {iterations} iterations need about "
                          f"{need / 2**30:.1f} GiB for their histories (limit "
                          f"{MEMORY_LIMIT / 2**30:.0f} GiB); use fewer runs or iterations")
+
+
+MAX_ENV_STEPS = 2e10
+"""Default limit on a config's estimated env-steps (about 9 h at 600 k steps/s)."""
+ESTIMATE_DT = 0.04
+"""The step (s) the estimate turns horizons in seconds into steps with (the shortest
+control step of the task cards)."""
+
+
+def estimated_steps(runs: int, search, verdict) -> float:
+    """Env-steps of ``runs`` runs of ``search`` judged by ``verdict``: every iteration's
+    rollouts and one verdict horizon per iterate (the verdict may extend it)."""
+    T = search.T if search.horizon_s is None else search.horizon_s / ESTIMATE_DT
+    judge = verdict.horizon_s / ESTIMATE_DT
+    return float(runs) * (search.M * (search.rollouts_per_iteration * T + judge) + judge)
+
+
+def check_work(what: str, steps: float, limit: float) -> None:
+    """Refuse, before any work, a config whose estimated env-steps exceed ``limit``: one
+    line with the estimate and the setting that raises the limit."""
+    if not (math.isfinite(limit) and limit > 0):
+        raise InputError(f"max_env_steps must be finite and > 0, got {limit}")
+    if steps > limit:
+        raise InputError(f"{what}: about {steps:.2g} env-steps (~{steps / 6e5 / 3600:.1f} h at "
+                         f"600 k steps/s), above max_env_steps = {limit:.2g}; make it smaller "
+                         f"or pass --set max_env_steps={steps:.2g}")
+
+
+def check_positive(name: str, value: float) -> None:
+    """:class:`InputError` unless ``value`` is finite and > 0."""
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name} must be finite and > 0, got {value}")
+
+
+def check_range(name: str, bounds: tuple[float, float]) -> None:
+    """:class:`InputError` unless ``bounds`` is a finite ``(lo, hi)`` with ``lo < hi``."""
+    lo, hi = bounds
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise InputError(f"{name} must be finite with lo < hi, got {list(bounds)}")
 
 
 def check_run_settings(runs: int, seed: int, search) -> None:

@@ -12,6 +12,7 @@ import scipy.optimize
 
 from hybridpg_mj.control.lqr import lqr
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.common import check_positive, check_range
 from hybridpg_mj.plants.analytic import SyntheticPlant
 from hybridpg_mj.plants.examples import (
     example1_plant,
@@ -132,6 +133,15 @@ class Example1Config:
     """Starting points, evenly spaced (cell midpoints) over the finite-cost range."""
     k_tol: float = 1e-3
     """A converged run within this of K* has reached K*."""
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` naming the first bad setting."""
+        check_range("example1.k_range", self.k_range)
+        for name in ("lr", "fd_eps", "step_tol", "k_tol"):
+            check_positive(f"example1.{name}", getattr(self, name))
+        for name in ("T", "max_iters", "n_starts"):
+            if not 1 <= getattr(self, name) <= 10_000_000:
+                raise InputError(f"example1.{name} must be in [1, 1e7], got {getattr(self, name)}")
 
 
 _OUTCOMES = ("global", "spurious", "left", "unconverged")

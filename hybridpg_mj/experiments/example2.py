@@ -13,6 +13,8 @@ import scipy.ndimage
 import scipy.optimize
 
 from hybridpg_mj.control.lqr import lqr
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.common import check_positive, check_range
 from hybridpg_mj.plants.analytic import SyntheticPlant
 from hybridpg_mj.plants.examples import (
     example2_plant,
@@ -44,6 +46,18 @@ class Example2Config:
     """Components smaller than this fraction of the grid are ignored."""
     refine: bool = True
     """Refine K* from the grid argmin with Nelder–Mead on the exact cost."""
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` naming the first bad setting."""
+        check_range("example2.k1_range", self.k1_range)
+        check_range("example2.k2_range", self.k2_range)
+        check_positive("example2.scale", self.scale)
+        if not 0 <= self.min_component_frac < 1:
+            raise InputError(f"example2.min_component_frac must be in [0, 1), got "
+                             f"{self.min_component_frac}")
+        for name in ("T", "t_limit"):
+            if not 1 <= getattr(self, name) <= 10_000_000:
+                raise InputError(f"example2.{name} must be in [1, 1e7], got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ The plants are in :mod:`hybridpg_mj.plants.examples`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -85,6 +86,10 @@ class LandscapeConfig:
             raise InputError(f"lrs must be > 0, got {list(self.lrs)}")
         if not 3 <= self.example1.n_grid <= 10_000_000 or not 3 <= self.example2.n_grid <= 4000:
             raise InputError("example1.n_grid must be in [3, 1e7], example2.n_grid in [3, 4000]")
+        if not all(math.isfinite(lr) for lr in self.lrs):
+            raise InputError(f"lrs must be finite, got {list(self.lrs)}")
+        self.example1.validate()
+        self.example2.validate()
 
     @property
     def resolved(self) -> tuple[Example1Config, Example2Config, tuple[float, ...]]:

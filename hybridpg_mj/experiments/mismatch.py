@@ -36,6 +36,8 @@ from hybridpg_mj.control.lqr import LQRError
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     check_memory,
+    check_work,
+    estimated_steps,
     quantile,
 )
 from hybridpg_mj.experiments.pendulum import run_generator
@@ -92,6 +94,8 @@ class MismatchConfig(PlantRunConfig):
                 raise InputError(f"sysid_samples must be in [1, 1e7], got {k}")
         points = 1 + len(self.parameters) * len(self.factors) + len(self.sysid_samples) + 1
         check_memory("mismatch", points * self.runs, self.search.M, 6)
+        check_work("mismatch", estimated_steps(points * self.runs, self.search, self.verdict),
+                   self.max_env_steps)
 
 
 def preset_config(name: str) -> MismatchConfig:

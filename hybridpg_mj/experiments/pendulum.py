@@ -46,6 +46,8 @@ from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     METHODS,
     check_memory,
+    check_work,
+    estimated_steps,
     improvement,
     quantile,
     timing_record,
@@ -132,6 +134,8 @@ class PendulumConfig(PlantRunConfig):
         n = len(self.task.x0) if self.task.x0 is not None else 6
         check_memory("pendulum", 2 * self.runs * len(self.root_seeds), self.search.M,
                      n * len(self.task.r or (1,)))
+        check_work("pendulum", estimated_steps(2 * self.runs * len(self.root_seeds),
+                                               self.search, self.verdict), self.max_env_steps)
 
     @property
     def root_seeds(self) -> tuple[int, ...]:

@@ -115,6 +115,7 @@ def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
     short = nest({k: v for k, v in shortcuts.items() if v is not None})
     config = build_config(exp, preset, [data, short, overrides_to_dict(overrides)])
     config.validate()
+    exp.out_name(config)  # the names a default output path is built from are plain names
     return config
 
 

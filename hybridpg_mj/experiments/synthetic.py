@@ -66,6 +66,8 @@ from hybridpg_mj.experiments.common import (
     METHODS,
     check_memory,
     check_run_settings,
+    check_work,
+    estimated_steps,
     improvement,
     quantile,
     timing_record,
@@ -144,6 +146,9 @@ class SyntheticConfig:
     threads: int | None = None
     """Rollout threads (the numpy plant is single-threaded; kept for the CLI)."""
     verdict: VerdictConfig = VerdictConfig(horizon_s=100.0, max_horizon_s=400.0, chunk_s=100.0)
+    max_env_steps: float = 2e10
+    """Refuse, before any work, a config whose estimated env-steps exceed this (about 9 h at
+    600 k steps/s); raise it to run a larger one."""
     """How a gain is judged (``dt = 1``: seconds are steps); C(K) sums over ``horizon_s``."""
 
     def validate(self) -> None:
@@ -162,6 +167,8 @@ class SyntheticConfig:
             raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
         check_memory("synthetic", 2 * self.runs * len(self.ells), self.search.M,
                      N_STATE * N_INPUT)
+        check_work("synthetic", estimated_steps(2 * self.runs * len(self.ells) * 2,
+                                                self.search, self.verdict), self.max_env_steps)
 
 
 def preset_config(name: str) -> SyntheticConfig:

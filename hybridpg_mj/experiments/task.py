@@ -355,6 +355,9 @@ class PlantRunConfig:
     gain of the runs if that is lower (``summary.k_star_start`` says which)."""
     k_star_always: bool = False
     """Try every start of ``k_star_scales`` even when BFGS from the first converged."""
+    max_env_steps: float = 2e10
+    """Refuse, before any work, a config whose estimated env-steps exceed this (about 9 h at
+    600 k steps/s); raise it to run a larger one."""
 
     def validate_plant_run(self) -> None:
         """Raise :class:`InputError` naming the first bad shared setting."""
