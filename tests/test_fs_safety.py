@@ -1,0 +1,88 @@
+"""Nothing is written through a link the tool did not create, nothing the tool did not
+write is removed, and nothing escapes the directory the user named."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from hybridpg_mj.errors import InputError
+from hybridpg_mj.files.outdir import MARKER, ResultsDir, check_out_dir, release_out_lock
+
+LANDSCAPE = [sys.executable, "-m", "hybridpg_mj", "landscape", "--example", "1", "--quick",
+             "--quiet"]
+
+
+def test_a_planted_lock_link_is_refused_and_its_target_untouched(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me\n")
+    (tmp_path / ".out.lock").symlink_to(victim)
+    p = subprocess.run([*LANDSCAPE, "--out", str(tmp_path / "out")], capture_output=True,
+                       text=True)
+    assert p.returncode == 2 and "symbolic link" in p.stderr and p.stderr.count("\n") == 1
+    assert victim.read_text() == "keep me\n"
+    assert not (tmp_path / "out").exists()
+
+
+def test_plot_replaces_a_planted_figure_link_instead_of_writing_through_it(tmp_path):
+    out = tmp_path / "out"
+    subprocess.run([*LANDSCAPE, "--out", str(out)], check=True)
+    victim = tmp_path / "victim.png"
+    victim.write_text("keep me\n")
+    figure = out / "fig1_example1_cost.png"
+    figure.unlink()
+    figure.symlink_to(victim)
+    p = subprocess.run([sys.executable, "-m", "hybridpg_mj", "plot", str(out)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert victim.read_text() == "keep me\n"
+    assert not figure.is_symlink() and figure.read_bytes()[:4] == b"\x89PNG"
+    assert [q.name for q in out.iterdir() if q.name.startswith(".") and q.name != MARKER] == []
+
+
+def test_plot_refuses_a_directory_it_did_not_write(tmp_path):
+    (tmp_path / "config.json").write_text(json.dumps({"experiment": "landscape"}))
+    p = subprocess.run([sys.executable, "-m", "hybridpg_mj", "plot", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "not a results directory" in p.stderr
+
+
+def test_a_users_directory_named_like_a_leftover_is_kept(tmp_path, capsys):
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    mine = tmp_path / f".out.partial-{dead.pid}-0123abcd"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine\n")
+    empty = tmp_path / f".out.partial-{dead.pid}-89abcdef"
+    empty.mkdir()
+    check_out_dir(tmp_path / "out", False)
+    release_out_lock((tmp_path / "out").resolve())
+    err = capsys.readouterr().err
+    assert (mine / "notes.txt").read_text() == "mine\n" and "kept" in err
+    assert not empty.exists()  # an empty one loses nothing
+
+
+def test_force_refuses_a_results_directory_holding_a_users_file(tmp_path):
+    out = tmp_path / "out"
+    with ResultsDir(out) as d:
+        d.json("summary.json", {"a": 1})
+    (out / "notes.txt").write_text("mine\n")
+    with pytest.raises(InputError, match="notes.txt"):
+        check_out_dir(out, True)
+    assert (out / "notes.txt").read_text() == "mine\n"
+    os.unlink(out / "notes.txt")
+    with ResultsDir(out, force=True) as d:
+        d.json("summary.json", {"a": 2})
+    assert json.loads((out / "summary.json").read_text()) == {"a": 2}
+
+
+def test_a_preset_that_is_a_path_is_refused_before_anything_is_written(tmp_path):
+    cwd = tmp_path / "a" / "b" / "cwd"
+    cwd.mkdir(parents=True)
+    p = subprocess.run([sys.executable, "-m", "hybridpg_mj", "pendulum", "--set",
+                        "preset=../../../ESCAPED", "--runs", "1", "--iterations", "1"],
+                       cwd=cwd, capture_output=True, text=True)
+    assert p.returncode == 2 and "preset" in p.stderr
+    assert sorted(q.name for q in tmp_path.rglob("*")) == ["a", "b", "cwd"]
