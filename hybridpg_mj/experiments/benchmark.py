@@ -369,7 +369,10 @@ def profile(res: BenchmarkResult, points: int = 60) -> list[dict]:
 
 
 def leaderboard(res: BenchmarkResult) -> list[dict]:
-    """Per task, method and start: rates with Wilson intervals, medians with bootstrap ones."""
+    """Per task, method and start: rates with Wilson intervals, medians with bootstrap ones.
+
+    A median of runs of which half or more never reached 98 % (or failed) is infinite:
+    ``null`` in JSON, beside ``reached_98pct_rate`` (or ``stabilised_rate``) below 1/2."""
     rows = []
     for t in res.tasks:
         boot = np.random.default_rng(np.random.SeedSequence(res.config.seeds[0],
@@ -391,6 +394,7 @@ def leaderboard(res: BenchmarkResult) -> list[dict]:
                     "certified_rate": float((r.outcome[sel] == "converged").mean()),
                     "certified_lo": iv["certified_rate"][0],
                     "certified_hi": iv["certified_rate"][1],
+                    "reached_98pct_rate": float(np.isfinite(s98[sel]).mean()),
                     "samples_to_98pct": median(s98[sel]),
                     **_interval("samples_to_98pct", bootstrap_median(s98[sel], boot)),
                     "final_gap": median(gap[sel]),

@@ -35,8 +35,9 @@ STARTS = ("k_lin", "box")
 
 def leaderboard_schema() -> pa.Schema:
     floats = ["stabilised_rate", "stabilised_lo", "stabilised_hi", "certified_rate",
-              "certified_lo", "certified_hi", "samples_to_98pct", "samples_to_98pct_lo",
-              "samples_to_98pct_hi", "final_gap", "final_gap_lo", "final_gap_hi"]
+              "certified_lo", "certified_hi", "reached_98pct_rate", "samples_to_98pct",
+              "samples_to_98pct_lo", "samples_to_98pct_hi", "final_gap", "final_gap_lo",
+              "final_gap_hi"]
     return declare([field("task", STR), field("method", STR), category("start", STARTS),
                     field("runs", I64), *[field(f, F64) for f in floats],
                     field("errors", I64)])
@@ -87,9 +88,9 @@ def _num(v, pct: bool = False) -> str:
 
 def markdown(s: dict) -> str:
     """The leaderboard as a Markdown table."""
-    lines = ["| task | method | start | runs | stabilised % [95 %] | certified % | samples to "
-             "98 % [95 %] | final gap to C* [95 %] | errors |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| task | method | start | runs | stabilised % [95 %] | certified % | reached 98 % "
+             "| samples to 98 % [95 %] | final gap to C* [95 %] | errors |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in s["leaderboard"]:
         gap = (f"{r['final_gap']:.2e} [{r['final_gap_lo']:.1e}, {r['final_gap_hi']:.1e}]"
                if r["final_gap"] is not None and np.isfinite(r["final_gap"]) else "∞")
@@ -97,6 +98,7 @@ def markdown(s: dict) -> str:
             f"| {r['task']} | {r['method']} | {r['start']} | {r['runs']} | "
             f"{_num(r['stabilised_rate'], True)} [{_num(r['stabilised_lo'], True)}, "
             f"{_num(r['stabilised_hi'], True)}] | {_num(r['certified_rate'], True)} | "
+            f"{_num(r['reached_98pct_rate'], True)} | "
             f"{_num(r['samples_to_98pct'])} [{_num(r['samples_to_98pct_lo'])}, "
             f"{_num(r['samples_to_98pct_hi'])}] | {gap} | {r['errors']} |")
     return "\n".join(lines)
