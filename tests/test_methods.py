@@ -142,9 +142,18 @@ def wrong_shape(oracle, K0, s, rng, callback):
     return np.zeros((3, 3))
 
 
+def greedy(oracle, K0, s, rng, callback):
+    while True:
+        try:
+            oracle.cost(K0)
+        except BudgetExhausted:
+            pass  # and asks again: beyond its budget
+
+
 SPEC = MethodSpec("shrink", "scales the gain down while that helps", solve, Settings)
 BROKEN = MethodSpec("broken", "raises", broken, Settings)
 WRONG = MethodSpec("wrong", "returns a wrong shape", wrong_shape, Settings)
+GREEDY = MethodSpec("greedy", "ignores the end of its budget", greedy, Settings)
 '''
 
 
@@ -161,6 +170,7 @@ def plugin(tmp_path_factory):
         shrink = toy_methods:SPEC
         broken = toy_methods:BROKEN
         wrong = toy_methods:WRONG
+        greedy = toy_methods:GREEDY
         """))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
@@ -180,7 +190,8 @@ def test_a_plug_in_runs_through_the_command_line(plugin, tmp_path):
     p = _hybridpg(["benchmark", "--preset", "quick", "--quiet", "--out", str(out),
                    "--set", "tasks=[\"cartpole-analytic\"]", "--set", "budget=6000",
                    "--set", 'methods=[{"name": "shrink"}, {"name": "broken"}, '
-                            '{"name": "wrong"}]', "--set", "init_batch=512"], plugin)
+                            '{"name": "wrong"}, {"name": "greedy"}]', "--set",
+                   "init_batch=512"], plugin)
     assert p.returncode == 0, p.stderr
     rows = {(r["method"], r["start"]): r
             for r in json.loads((out / "summary.json").read_text())["leaderboard"]}
@@ -194,4 +205,6 @@ def test_a_plug_in_runs_through_the_command_line(plugin, tmp_path):
     errors = {r["error"] for r in runs if r["method"] == "broken"}
     assert errors == {"ValueError: this method is broken"}
     assert all("shape (3, 3)" in r["error"] for r in runs if r["method"] == "wrong")
+    assert all("beyond its budget of 6000" in r["error"] and r["samples"] <= 6000
+               for r in runs if r["method"] == "greedy")
     assert all(r["outcome"] == "error" for r in runs if r["method"] != "shrink")

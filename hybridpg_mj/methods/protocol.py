@@ -42,6 +42,10 @@ class MethodError(Exception):
     this message recorded; the other runs go on."""
 
 
+MAX_REFUSALS = 100
+"""Requests beyond the budget after which a run fails (a method that ignores the end of
+its budget would otherwise ask forever)."""
+
 Evaluate = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``evaluate(K: (b, p, n), x0: (b, n)) -> (b,)`` sampled costs over the horizon."""
 
@@ -61,6 +65,7 @@ class Oracle:
         self._evaluate, self._sample_x0 = evaluate, sample_x0
         self.p, self.n, self.T, self.budget = p, n, T, int(budget)
         self.used = 0
+        self._refused = 0
         self._env_factory = env_factory
 
     @property
@@ -70,6 +75,10 @@ class Oracle:
     def charge(self, samples: int) -> None:
         """Count ``samples`` transitions; :class:`BudgetExhausted` if they do not fit."""
         if self.used + samples > self.budget:
+            self._refused += 1
+            if self._refused > MAX_REFUSALS:  # it caught BudgetExhausted and asked again
+                raise MethodError(f"asked for samples {self._refused} times beyond its budget "
+                                  f"of {self.budget}")
             raise BudgetExhausted(f"{samples} more samples exceed the budget of {self.budget} "
                                   f"({self.used} used)")
         self.used += samples
