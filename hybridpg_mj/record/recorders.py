@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from hybridpg_mj.record.sinks import RerunSinks
+from hybridpg_mj.record.sinks import RerunSinks, compact
 
 
 class _Pendulum:
@@ -25,6 +25,7 @@ class _Pendulum:
 
         self.live = PendulumRecorder.for_config(sinks, config, verdict=to_dict(config.verdict))
         self.web_url = self.live.web_url
+        self.sinks = sinks
 
     def __call__(self, it) -> None:
         self.live(it)
@@ -33,6 +34,7 @@ class _Pendulum:
         from hybridpg_mj.experiments import pendulum as pend
 
         self.live.finish(res, pend.run_records(res), config)
+        compact(self.sinks.file)
 
 
 class _Synthetic(_Pendulum):
@@ -42,11 +44,13 @@ class _Synthetic(_Pendulum):
 
         self.live = SyntheticRecorder.for_config(sinks, config, verdict=to_dict(config.verdict))
         self.web_url = self.live.web_url
+        self.sinks = sinks
 
     def finish(self, res, summary: dict, config: dict) -> None:
         from hybridpg_mj.experiments import synthetic as syn
 
         self.live.finish(res, summary, config, syn.run_records(res))
+        compact(self.sinks.file)
 
 
 class _Landscape:
@@ -64,6 +68,7 @@ class _Landscape:
         from hybridpg_mj.record.landscape import landscape_recording
 
         landscape_recording(res.config.example, res.result, summary, self.sinks.file)
+        compact(self.sinks.file)
 
 
 RECORDERS = {"pendulum": _Pendulum, "synthetic": _Synthetic, "landscape": _Landscape}

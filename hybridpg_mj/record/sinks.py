@@ -8,6 +8,7 @@ come in addition to it, never instead).
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 import uuid
@@ -97,6 +98,41 @@ class TeeStream:
         self.flush()
         for s in self.streams:
             s.disconnect()
+
+
+def compact(path: Path | None, timeout_s: float = 300.0) -> bool:
+    """Rewrite a finished recording with its chunks merged (``rerun rrd optimize``, which
+    keeps the blueprint): the live recording flushes every iteration, one small chunk per
+    entity each time, which the viewer is slow to load.  The optimized file is written
+    beside it and renamed over it, so the recording is whole at every moment; if the
+    ``rerun`` command is missing or fails, the file stays as it was.  Returns whether it
+    was compacted."""
+    import shutil
+    import subprocess
+    import sys
+
+    from hybridpg_mj.interrupts import deferred
+
+    if path is None or not Path(path).is_file():
+        return False
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.optimized")
+    exe = shutil.which("rerun")
+    cmd = [exe] if exe else [sys.executable, "-m", "rerun_cli"]
+    try:
+        done = subprocess.run([*cmd, "rrd", "optimize", str(path), "-o", str(tmp)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              timeout=timeout_s, check=False)
+        if done.returncode != 0 or not tmp.is_file() or tmp.stat().st_size == 0:
+            return False
+        with deferred():
+            os.replace(tmp, path)
+        return True
+    except (OSError, subprocess.SubprocessError):
+        return False
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def open_stream(application_id: str, sinks: RerunSinks) -> TeeStream:
