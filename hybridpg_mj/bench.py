@@ -74,6 +74,28 @@ def _stable_gains(plant: MujocoPlant, batch: int, rng: np.random.Generator) -> n
     return K[None] * (1.0 + 0.05 * rng.standard_normal((batch, 1, 1)))
 
 
+def open_loop_rate(plant: MujocoPlant, batch: int, steps: int, threads: int,
+                   seed: int = 0, repeats: int = 3) -> float:
+    """MuJoCo's own open-loop rate (``mujoco.rollout``, env-steps/s, best of ``repeats``)."""
+    rng = np.random.default_rng(seed)
+    m = plant.model
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    data = mujoco.MjData(m)
+    state0 = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, data, state0, spec)
+    initial = np.tile(state0, (batch, 1))
+    control = 0.01 * rng.standard_normal((batch, steps, m.nu))
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    best = 0.0
+    with mj_rollout.Rollout(nthread=threads) as roll:
+        roll.rollout(m, datas, initial, control[:, :10])  # warms the pool
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            roll.rollout(m, datas, initial, control)
+            best = max(best, batch * steps / (time.perf_counter() - t0))
+    return best
+
+
 def run_bench(
     plant: MujocoPlant, batch: int = 512, steps: int = 1000, threads: int = 2, seed: int = 0,
     repeats: int = 3,

@@ -156,6 +156,37 @@ def cmd_cost(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_job(args: argparse.Namespace) -> int:
+    """The main job's search phase against MuJoCo's open loop, side by side in one process."""
+    from hybridpg_mj.bench import open_loop_rate
+    from hybridpg_mj.experiments import pendulum
+    from hybridpg_mj.experiments.protocol import build_config
+
+    config = build_config(pendulum.SPEC, "default", [{"runs": args.runs, "threads": args.threads,
+                                                       "search": {"M": args.iterations}}])
+    res = pendulum.run_pendulum(config)
+    t = pendulum.timing(res)
+    search = int(res.search.samples[:, -1].sum())
+    judged = int(res.search.eval_samples.sum())
+    s = res.config.search
+    batch = 2 * args.runs * s.rollouts_per_iteration
+    plant = make_plant("cartpole")
+    open_loop = open_loop_rate(plant, batch, s.T, args.threads)
+    out = {"job": "pendulum", "runs_per_method": args.runs, "iterations": args.iterations,
+           "search_s": t["search_s"], "search_env_steps": search, "verdict_env_steps": judged,
+           "verdict_share": judged / max(1, search + judged),
+           "job_steps_per_s": t["search_env_steps_per_s"],
+           "open_loop_steps_per_s": open_loop, "open_loop_batch": batch,
+           "ratio_vs_open_loop": t["search_env_steps_per_s"] / open_loop,
+           "threads": args.threads}
+    if args.json:
+        print(dumps(out))
+    else:
+        for key, value in out.items():
+            print(f"{key:>26}: {value:,.3f}" if isinstance(value, float) else f"{key:>26}: {value}")
+    return 0
+
+
 BENCH_MAX_STEPS = 2e8
 """Most env-steps ``bench`` simulates per engine (batch x steps)."""
 
@@ -163,6 +194,8 @@ BENCH_MAX_STEPS = 2e8
 def cmd_bench(args: argparse.Namespace) -> int:
     from hybridpg_mj.bench import run_bench
 
+    if args.job is not None:
+        return cmd_bench_job(args)
     if args.batch * args.steps > BENCH_MAX_STEPS:  # three engines, one a Python loop
         raise InputError(f"bench: --batch {args.batch} x --steps {args.steps} = "
                          f"{args.batch * args.steps:.2g} env-steps per engine, above "
@@ -281,5 +314,13 @@ def register_bench(sub, name: str, help: str) -> None:
                    help="steps of each loop, in [1, 10000000]")
     p.add_argument("--threads", type=flags.int_in(1, MAX_THREADS), default=2, metavar="N",
                    help=f"rollout threads, in [1, {MAX_THREADS}]")
+    p.add_argument("--job", choices=["pendulum"], default=None,
+                   help="time a reduced main job instead (--runs per method, --iterations): "
+                        "its search-phase env-steps/s against the open-loop rate at the same "
+                        "threads and the search's batch")
+    p.add_argument("--runs", type=flags.int_in(1, 1000), default=10, metavar="N",
+                   help="--job: runs per method, in [1, 1000]")
+    p.add_argument("--iterations", type=flags.int_in(1, 1000), default=10, metavar="M",
+                   help="--job: search iterations, in [1, 1000]")
     flags.add_json_flag(p, "text, one key: value per line")
     p.set_defaults(func=cmd_bench)
