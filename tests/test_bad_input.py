@@ -75,6 +75,9 @@ def other_cases(tmp) -> list[tuple[list[str], str]]:
     (tmp / "broken.toml").write_text("runs = ")
     (tmp / "synthetic.json").write_text('{"experiment": "synthetic"}')
     (tmp / "folder").mkdir()
+    axis = ", ".join(str(1e-4 * (i + 1)) for i in range(1000))
+    (tmp / "huge.toml").write_text(f'[[experiment]]\nkind = "pendulum"\nruns = 1\n'
+                                   f'grid = {{ "search.eta" = [{axis}], "search.r" = [{axis}] }}\n')
     cases = []
     for name in ("pendulum", "synthetic", "mismatch", "benchmark"):
         cases += [
@@ -151,6 +154,9 @@ def other_cases(tmp) -> list[tuple[list[str], str]]:
         (["plot", str(tmp / "missing")], "missing"), (["plot", str(tmp / "folder")], "folder"),
         (["sweep", str(tmp / "missing.toml")], "missing.toml"),
         (["sweep", str(tmp / "broken.toml")], "broken.toml"),
+        (["sweep", str(tmp / "huge.toml"), "--print-plan"], "1,000,000 units"),
+        (["pendulum", "--plant", "cartpole-analytic", "--runs", "1", "--iterations", "1",
+          "--rerun-connect", "not a url::", "--out", str(tmp / "out")], "not a URL"),
         (["nope"], "nope"),
     ]
     return cases

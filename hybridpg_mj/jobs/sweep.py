@@ -54,6 +54,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -152,6 +153,11 @@ def load_plan(path: Path) -> Plan:
                 raise InputError(f"{at}: {key} is given twice (as a key and in set)")
             fixed[key] = value
         grid = _grid(entry, fixed, at)
+        count = math.prod(len(v) for v in grid.values())  # counted before anything is built
+        if len(units) + count > MAX_UNITS:
+            raise InputError(f"{where}: {len(units) + count:,} units (grid "
+                             f"{' x '.join(str(len(v)) for v in grid.values()) or '1'}), more "
+                             f"than {MAX_UNITS}; split the sweep")
         for j, values in enumerate(itertools.product(*grid.values())):
             point = dict(zip(grid, values, strict=True))
             overrides = {**fixed, **point}

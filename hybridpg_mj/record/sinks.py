@@ -18,6 +18,7 @@ from urllib.parse import quote, urlsplit
 
 import rerun as rr
 
+from hybridpg_mj.errors import InputError
 from hybridpg_mj.record.addresses import (  # noqa: F401  (DEFAULT_CONNECT re-exported)
     DEFAULT_CONNECT,
     DEFAULT_SERVE_GRPC_PORT,
@@ -61,8 +62,11 @@ def sinks_from_args(args, out_dir: Path) -> RerunSinks | None:
 def check_reachable(url: str, timeout_s: float = 2.0) -> None:
     """Raise ``ConnectionError`` (an ``OSError``) unless something listens at ``url``: an
     absent viewer would otherwise stall every flush while the SDK retries."""
-    parts = urlsplit(url)
-    host, port = parts.hostname or LOOPBACK, parts.port or 9876
+    try:
+        parts = urlsplit(url)
+        host, port = parts.hostname or LOOPBACK, parts.port or 9876
+    except ValueError as err:
+        raise InputError(f"--rerun-connect {url!r} is not a URL ({err})") from None
     try:
         with socket.create_connection((host, port), timeout=timeout_s):
             pass
