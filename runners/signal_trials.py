@@ -38,6 +38,8 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=200, help="signalled writes")
     parser.add_argument("--experiment", choices=sorted(TINY), default="landscape")
     args = parser.parse_args()
+    # a shell starts background jobs with SIGINT ignored: the trials need Python's handler
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     exp = experiments.load(args.experiment)
     config = build_config(exp, "default", [TINY[args.experiment]])
     result = exp.run(config, None)
