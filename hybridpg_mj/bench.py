@@ -74,24 +74,29 @@ def _stable_gains(plant: MujocoPlant, batch: int, rng: np.random.Generator) -> n
     return K[None] * (1.0 + 0.05 * rng.standard_normal((batch, 1, 1)))
 
 
+def _open_loop_inputs(plant: MujocoPlant, batch: int, steps: int, threads: int,
+                      rng: np.random.Generator):
+    """``(initial states (batch, nstate), controls (batch, steps, nu), datas)`` of
+    ``mujoco.rollout``: every system from the model's initial state."""
+    m = plant.model
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, mujoco.MjData(m), state0, spec)
+    control = 0.01 * rng.standard_normal((batch, steps, m.nu))
+    return np.tile(state0, (batch, 1)), control, [mujoco.MjData(m) for _ in range(threads)]
+
+
 def open_loop_rate(plant: MujocoPlant, batch: int, steps: int, threads: int,
                    seed: int = 0, repeats: int = 3) -> float:
     """MuJoCo's own open-loop rate (``mujoco.rollout``, env-steps/s, best of ``repeats``)."""
-    rng = np.random.default_rng(seed)
-    m = plant.model
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    data = mujoco.MjData(m)
-    state0 = np.zeros(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, data, state0, spec)
-    initial = np.tile(state0, (batch, 1))
-    control = 0.01 * rng.standard_normal((batch, steps, m.nu))
-    datas = [mujoco.MjData(m) for _ in range(threads)]
+    initial, control, datas = _open_loop_inputs(plant, batch, steps, threads,
+                                                np.random.default_rng(seed))
     best = 0.0
     with mj_rollout.Rollout(nthread=threads) as roll:
-        roll.rollout(m, datas, initial, control[:, :10])  # warms the pool
+        roll.rollout(plant.model, datas, initial, control[:, :10])  # warms the pool
         for _ in range(repeats):
             t0 = time.perf_counter()
-            roll.rollout(m, datas, initial, control)
+            roll.rollout(plant.model, datas, initial, control)
             best = max(best, batch * steps / (time.perf_counter() - t0))
     return best
 
@@ -112,13 +117,7 @@ def run_bench(
     Q, R = np.eye(plant.n), np.eye(plant.p)
 
     m = plant.model
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    data = mujoco.MjData(m)
-    state0 = np.zeros(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, data, state0, spec)
-    initial = np.tile(state0, (batch, 1))
-    control = 0.01 * rng.standard_normal((batch, steps, m.nu))
-    datas = [mujoco.MjData(m) for _ in range(threads)]
+    initial, control, datas = _open_loop_inputs(plant, batch, steps, threads, rng)
 
     engine = open_loop = 0.0
     evaluate(plant, K, x0, 10, Q, R, threads=threads)  # builds and warms the batch

@@ -179,12 +179,17 @@ def cmd_bench_job(args: argparse.Namespace) -> int:
            "open_loop_steps_per_s": open_loop, "open_loop_batch": batch,
            "ratio_vs_open_loop": t["search_env_steps_per_s"] / open_loop,
            "threads": args.threads}
-    if args.json:
-        print(dumps(out))
-    else:
-        for key, value in out.items():
-            print(f"{key:>26}: {value:,.3f}" if isinstance(value, float) else f"{key:>26}: {value}")
+    _print_record(out, args.json)
     return 0
+
+
+def _print_record(out: dict, as_json: bool) -> None:
+    """One JSON line, or one ``key: value`` line per entry."""
+    if as_json:
+        print(dumps(out))
+        return
+    for key, value in out.items():
+        print(f"{key:>26}: {value:,.3f}" if isinstance(value, float) else f"{key:>26}: {value}")
 
 
 BENCH_MAX_STEPS = 2e8
@@ -203,11 +208,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
                          f"make them smaller")
     plant = make_plant("cartpole")
     out = run_bench(plant, batch=args.batch, steps=args.steps, threads=args.threads)
-    if args.json:
-        print(dumps(out))
-    else:
-        for key, value in out.items():
-            print(f"{key:>26}: {value:,.3f}" if isinstance(value, float) else f"{key:>26}: {value}")
+    _print_record(out, args.json)
     return 0
 
 

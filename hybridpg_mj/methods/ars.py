@@ -15,7 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridpg_mj.methods.protocol import BudgetExhausted, MethodSpec, Oracle, positive
+from hybridpg_mj.methods.protocol import (
+    BudgetExhausted,
+    MethodSpec,
+    Oracle,
+    installed,
+    positive,
+)
 
 
 @dataclass(frozen=True)
@@ -85,10 +91,4 @@ def sb3_ars(oracle: Oracle, K0: np.ndarray, s: ARSSettings, rng: np.random.Gener
 
 SB3_ARS = MethodSpec("sb3-ars", "sb3-contrib ARS, linear policy, through the Gymnasium env",
                      sb3_ars, ARSSettings, requires="ars", uses_env=True,
-                     available=lambda: _has("sb3_contrib"))
-
-
-def _has(module: str) -> bool:
-    from importlib.util import find_spec
-
-    return find_spec(module) is not None
+                     available=lambda: installed("sb3_contrib"))

@@ -18,7 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridpg_mj.methods.protocol import BudgetExhausted, MethodSpec, Oracle, positive
+from hybridpg_mj.methods.protocol import (
+    BudgetExhausted,
+    MethodSpec,
+    Oracle,
+    installed,
+    positive,
+)
 
 FAILED_COST = 1e30
 """The cost a method sees for a rollout that diverged."""
@@ -178,15 +184,9 @@ def random_search(oracle: Oracle, K0: np.ndarray, s: RandomSearchSettings,
 
 
 CMA_ES = MethodSpec("cma-es", "CMA-ES (the cma package), ask/tell", cma_es, CMASettings,
-                    available=lambda: _has("cma"))
+                    available=lambda: installed("cma"))
 NELDER_MEAD = MethodSpec("nelder-mead", "scipy.optimize.minimize, Nelder-Mead", nelder_mead,
                          SimplexSettings)
 POWELL = MethodSpec("powell", "scipy.optimize.minimize, Powell", powell, PowellSettings)
 RANDOM_SEARCH = MethodSpec("random-search", "plain (1+lambda) random search, fixed step",
                            random_search, RandomSearchSettings)
-
-
-def _has(module: str) -> bool:
-    from importlib.util import find_spec
-
-    return find_spec(module) is not None

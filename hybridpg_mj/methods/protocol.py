@@ -160,3 +160,10 @@ def positive(name: str, value: float) -> None:
     """``ValueError`` unless ``value`` is finite and > 0 (settings' ``validate``)."""
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be finite and > 0, got {value}")
+
+
+def installed(module: str) -> bool:
+    """Whether ``module`` can be imported (a method's optional library)."""
+    from importlib.util import find_spec
+
+    return find_spec(module) is not None
