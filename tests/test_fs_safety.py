@@ -86,3 +86,16 @@ def test_a_preset_that_is_a_path_is_refused_before_anything_is_written(tmp_path)
                        cwd=cwd, capture_output=True, text=True)
     assert p.returncode == 2 and "preset" in p.stderr
     assert sorted(q.name for q in tmp_path.rglob("*")) == ["a", "b", "cwd"]
+
+
+def test_a_taken_serve_port_is_one_line_before_anything_starts():
+    import socket
+
+    from hybridpg_mj.record.sinks import check_free
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen()
+        port = sock.getsockname()[1]
+        with pytest.raises(InputError, match=f"port {port}"):
+            check_free(port, "gRPC server")

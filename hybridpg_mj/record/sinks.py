@@ -75,6 +75,18 @@ def check_reachable(url: str, timeout_s: float = 2.0) -> None:
                               f"`rerun`, or `rerun --serve-grpc --port {port}`)") from None
 
 
+def check_free(port: int, what: str) -> None:
+    """:class:`InputError` if ``port`` is taken on any interface (the web viewer binds them
+    all; a second server on a taken port would fail in a background thread)."""
+    for host in ("", LOOPBACK):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            try:
+                sock.bind((host, port))
+            except OSError:
+                raise InputError(f"--rerun-serve: port {port} ({what}) is taken, by another "
+                                 f"viewer or run; stop it or drop --rerun-serve") from None
+
+
 class TeeStream:
     """One recording on two streams with the same recording id: the file stream, whose
     ``flush`` waits until the data is in the file, and the live stream (gRPC client and/or
@@ -157,6 +169,8 @@ def open_stream(application_id: str, sinks: RerunSinks) -> TeeStream:
         live.append(rr.GrpcSink(sinks.connect))
     server = None
     if sinks.serve:
+        check_free(sinks.serve_grpc_port, "gRPC server")
+        check_free(sinks.serve_web_port, "web viewer")
         server = rr.GrpcServerSink(LOOPBACK, sinks.serve_grpc_port)
         live.append(server)
     if live:
