@@ -149,8 +149,12 @@ class LiveRecorder:
 
     # ------------------------------------------------------------------ closing
     def flush(self) -> None:
-        """Push everything logged so far to the sinks (the file is then readable)."""
-        self.rec.flush(FLUSH_TIMEOUT_S)
+        """Push everything logged so far to the sinks (the file is then readable); a sink
+        that failed (a full disk) is an ``OSError``: one line from the command line."""
+        try:
+            self.rec.flush(FLUSH_TIMEOUT_S)
+        except RuntimeError as err:
+            raise OSError(f"the Rerun recording could not be written ({err})") from None
 
     def finish(self) -> None:
         """Flush and close every sink (writes the file's footer)."""
