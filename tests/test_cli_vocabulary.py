@@ -10,8 +10,8 @@ import pytest
 from hybridpg_mj.cli import build_parser, flags, main
 
 K = "[[-0.221, 13.316, -4.104, 9.524]]"  # a stabilising gain of cartpole
-TOOLS = ("linearize", "cost", "plants", "bench")
-METAVARS = {"N", "S", "X", "FILE", "JSON", "KEY=VALUE", "PLANT", "INTEGRATOR"}
+TOOLS = ("linearize", "cost", "plants", "bench", "methods")
+METAVARS = {"N", "S", "X", "FILE", "JSON", "KEY=VALUE", "PLANT", "INTEGRATOR", "JOB"}
 
 
 def run(capsys, *argv):
@@ -73,6 +73,7 @@ JSON_RUNS = {
     "cost": ["cost", "--K", K],
     "plants": ["plants"],
     "bench": ["bench", "--batch", "8", "--steps", "10", "--threads", "1"],
+    "methods": ["methods"],
 }
 
 

@@ -10,8 +10,7 @@ from hybridpg_mj.cli import flags
 
 def register(sub, name: str, help: str) -> None:
     p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
-    p.add_argument("--json", action="store_true",
-                   help="print the listing as one JSON object (name -> description)")
+    flags.add_json_flag(p, "text, a line per method and one per setting")
     p.set_defaults(func=cmd_methods)
 
 
@@ -40,7 +39,7 @@ def cmd_methods(args: argparse.Namespace) -> int:
 
     listing = {name: describe(name) for name in methods.registry()}
     if args.json:
-        print(dumps(listing, indent=2))
+        print(dumps(listing))
         return 0
     for name, d in listing.items():
         state = "" if d["available"] else f"  (not installed: {d['install']})"

@@ -315,13 +315,13 @@ def register_bench(sub, name: str, help: str) -> None:
                    help="steps of each loop, in [1, 10000000]")
     p.add_argument("--threads", type=flags.int_in(1, MAX_THREADS), default=2, metavar="N",
                    help=f"rollout threads, in [1, {MAX_THREADS}]")
-    p.add_argument("--job", choices=["pendulum"], default=None,
+    p.add_argument("--job", choices=["pendulum"], default=None, metavar="JOB",
                    help="time a reduced main job instead (--runs per method, --iterations): "
                         "its search-phase env-steps/s against the open-loop rate at the same "
-                        "threads and the search's batch")
+                        "threads and the search's batch; one of: pendulum (default: the engine benchmark)")
     p.add_argument("--runs", type=flags.int_in(1, 1000), default=10, metavar="N",
                    help="--job: runs per method, in [1, 1000]")
-    p.add_argument("--iterations", type=flags.int_in(1, 1000), default=10, metavar="M",
+    p.add_argument("--iterations", type=flags.int_in(1, 1000), default=10, metavar="N",
                    help="--job: search iterations, in [1, 1000]")
     flags.add_json_flag(p, "text, one key: value per line")
     p.set_defaults(func=cmd_bench)
