@@ -318,7 +318,8 @@ def register_bench(sub, name: str, help: str) -> None:
     p.add_argument("--job", choices=["pendulum"], default=None, metavar="JOB",
                    help="time a reduced main job instead (--runs per method, --iterations): "
                         "its search-phase env-steps/s against the open-loop rate at the same "
-                        "threads and the search's batch; one of: pendulum (default: the engine benchmark)")
+                        "threads and the search's batch; one of: pendulum (default: the "
+                        "engine benchmark)")
     p.add_argument("--runs", type=flags.int_in(1, 1000), default=10, metavar="N",
                    help="--job: runs per method, in [1, 1000]")
     p.add_argument("--iterations", type=flags.int_in(1, 1000), default=10, metavar="N",
