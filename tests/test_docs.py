@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from hybridpg_mj.experiments import EXPERIMENTS
+
 ROOT = Path(__file__).resolve().parents[1]
 RUNNERS = sorted((ROOT / "runners").glob("*.py"))
-EXPERIMENTS = ("pendulum", "synthetic", "mismatch", "landscape")
 
 
 @pytest.mark.parametrize("runner", RUNNERS, ids=[r.name for r in RUNNERS])
