@@ -77,10 +77,7 @@ def protocol_runs(spec: MethodSpec, problem: Problem, K0: np.ndarray, budget: in
 
     def job(i: int):
         def go(evaluate):
-            def sampled(K, x0):
-                return evaluate(K, x0)
-
-            oracle = Oracle(sampled, lambda k: problem.sample_x0(i, rngs[i], k), p, n, T,
+            oracle = Oracle(evaluate, lambda k: problem.sample_x0(i, rngs[i], k), p, n, T,
                             budget, env_factory=lambda o: counted_env(task, T, o))
             oracles[i] = oracle
             reports[i].append((0, K0[i].copy()))
