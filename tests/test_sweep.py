@@ -216,6 +216,82 @@ def test_ray_gives_the_local_summary(tiny, tmp_path, local_ray):
     assert timing["backend"] == "ray" and timing["units_run"] == TINY_UNITS
 
 
+# a leaderboard split by task: two units of a few seconds (one card each, two methods)
+BOARD = """\
+[[experiment]]
+kind = "benchmark"
+name = "board"
+seeds = [0]
+runs = 1
+budget = 9600
+init_batch = 512
+methods = [{ name = "zo-natural" }, { name = "nelder-mead" }]
+grid = { tasks = [["cartpole-analytic"], ["cartpole"]] }
+"""
+
+
+@pytest.fixture(scope="module")
+def board(tmp_path_factory) -> Path:
+    """The leaderboard sweep file and its run on two local workers."""
+    d = tmp_path_factory.mktemp("board")
+    path = _file(d, BOARD)
+    assert main(["sweep", str(path), "--out", str(d / "ref"), "--workers", "2", "--quiet"]) == 0
+    return path
+
+
+def test_a_leaderboard_unit_equals_the_benchmark_command(board, tmp_path):
+    """Each unit's summary is ``hybridpg benchmark``'s ``summary.json`` for its task, and
+    ``summary.parquet`` has its rows: task x method x start."""
+    import pyarrow.parquet as pq
+
+    summary = json.loads(_summary(board.parent / "ref"))
+    assert [p["grid"] for p in summary["points"]] == [{"tasks": ["cartpole-analytic"]},
+                                                      {"tasks": ["cartpole"]}]
+    for p, task in zip(summary["points"], ("cartpole-analytic", "cartpole"), strict=True):
+        out = tmp_path / task
+        assert main(["benchmark", "--seeds", "0", "--runs", "1", "--quiet", "--out", str(out),
+                     "--set", f'tasks=["{task}"]', "--set", "budget=9600",
+                     "--set", "init_batch=512", "--set",
+                     'methods=[{"name": "zo-natural"}, {"name": "nelder-mead"}]']) == 0
+        assert p["error"] is None
+        assert json.dumps(p["summary"]) == json.dumps(json.loads(_summary(out)))
+    rows = pq.read_table(board.parent / "ref" / "summary.parquet").to_pylist()
+    board_rows = [r for p in summary["points"] for r in p["summary"]["leaderboard"]]
+    assert [(r["task"], r["method"], r["start"]) for r in rows] == \
+        [(r["task"], r["method"], r["start"]) for r in board_rows]
+    assert len(rows) == 2 * 2 * 2
+    for mine, theirs in zip(rows, board_rows, strict=True):
+        assert mine["stabilised_rate"] == theirs["stabilised_rate"]
+        gap = theirs["final_gap"]
+        assert mine["final_gap_median"] == (float("inf") if gap is None else gap)
+    timing = json.loads((board.parent / "ref" / "timing.json").read_text())
+    # the samples every run received: 2 methods x 2 starts x 1 seed x 1 run, 9 600 at most
+    assert 0 < timing["samples"] <= 2 * 4 * 9600 and timing["eval_samples"] == 0
+
+
+def test_a_leaderboard_sweep_plans_and_plots(board, tmp_path, capsys):
+    assert main(["sweep", str(board), "--out", str(tmp_path / "p"), "--print-plan"]) == 0
+    plan = capsys.readouterr().out.splitlines()
+    # runs: 2 methods x 2 starts; budget: 9 600 samples each
+    assert "runs=4  budget=38,400" in plan[0] and "runs=4  budget=38,400" in plan[1]
+    assert plan[-1].startswith("2 units, sample budget 76,800")
+    out = board.parent / "ref"
+    assert main(["plot", str(out)]) == 0
+    table = (out / "figures" / "leaderboard.md").read_text().splitlines()
+    assert table[0] == "| method | start | cartpole-analytic | cartpole |"
+    assert [line.split(" | ")[:2] for line in table[2:]] == [
+        ["| zo-natural", "k_lin"], ["| zo-natural", "box"], ["| nelder-mead", "k_lin"],
+        ["| nelder-mead", "box"]]
+    assert (out / "figures" / "board_vs_tasks.png").stat().st_size > 0
+
+
+@pytest.mark.ray
+def test_ray_gives_the_local_leaderboard(board, tmp_path, local_ray):
+    out = tmp_path / "ray"
+    assert main(["sweep", str(board), "--out", str(out), "--backend", "ray", "--quiet"]) == 0
+    assert _summary(out) == _summary(board.parent / "ref")
+
+
 def test_a_pendulum_unit_does_not_depend_on_rollout_threads():
     """The pendulum's MuJoCo rollouts are threaded: a unit's summary is the same on 1 and 2
     threads (so on any worker count)."""

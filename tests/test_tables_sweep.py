@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from hybridpg_mj.__main__ import main
+from hybridpg_mj.experiments import sweep_rows
 from hybridpg_mj.files.sweepdir import SUMMARY_SCHEMA_VERSION, summary_table
 
 pd = pytest.importorskip("pandas")
@@ -44,14 +45,16 @@ def test_summary_parquet_has_a_row_per_point_and_method(sweep_dir):
     table = pq.read_table(sweep_dir / "summary.parquet")
     assert table.schema.names == [
         "schema", "unit", "experiment", "point", "kind", "name", "preset", "error",
-        "search.eta", "method", "ell", "stabilised_rate", "certified_rate",
-        "improvement_median", "samples_median", "samples_to_98pct_median"]
+        "search.eta", "method", "ell", "task", "start", "stabilised_rate", "certified_rate",
+        "improvement_median", "samples_median", "samples_to_98pct_median",
+        "final_gap_median"]
     assert table.schema.field("search.eta").type == pa.float64()
     df = pd.read_parquet(sweep_dir / "summary.parquet")
     assert len(df) == 2 * 2  # 2 grid points x 2 methods
     assert (df["schema"] == SUMMARY_SCHEMA_VERSION).all() and df.error.isna().all()
     assert list(df["search.eta"]) == [5e-4, 5e-4, 1e-3, 1e-3]
     assert list(df.method) == ["hybrid", "model_free"] * 2 and df.ell.isna().all()
+    assert df.task.isna().all() and df.start.isna().all() and df.final_gap_median.isna().all()
     assert set(df.kind) == {"pendulum"} and set(df.name) == {"tiny/pend"}
     for point in summary["points"]:
         rows = df[df.unit == point["unit"]]
@@ -84,7 +87,7 @@ def test_summary_table_rows_for_errors_synthetic_points_and_mixed_grids():
         {**base, "unit": "u3", "experiment": 2, "point": 1, "kind": "synthetic",
          "name": "b", "grid": {"seed": 2.5, "ells": [0.02, 0.04]}, "summary": syn},
     ]
-    t = summary_table({"points": points})
+    t = summary_table({"points": points}, sweep_rows)
     rows = t.to_pylist()
     assert [r["unit"] for r in rows] == ["u1", "u1", "u2", "u3", "u3", "u3", "u3"]
     err = rows[2]

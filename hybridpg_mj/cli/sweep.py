@@ -41,6 +41,7 @@ def register(sub, name: str, help: str) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from hybridpg_mj import experiments
     from hybridpg_mj.files.sweepdir import SweepDir
     from hybridpg_mj.jobs import backends
     from hybridpg_mj.jobs.progress import UnitProgress
@@ -70,7 +71,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         try:
             for unit, result in backend.run(todo):
                 d.record(unit, result)
-                progress.update(result["timing"]["samples"] + result["timing"]["eval_samples"])
+                progress.update(result["timing"]["samples"]
+                                + (result["timing"]["eval_samples"] or 0))
         finally:
             progress.close()
         wall = time.perf_counter() - t0
@@ -79,8 +81,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             "backend": args.backend, **backend.describe(), "wall_s": wall,
             "units_run": len(todo), "units_skipped": len(plan.units) - len(todo),
             "samples": sum(t["samples"] for t in ran),
-            "eval_samples": sum(t["eval_samples"] for t in ran),
-            "unit_wall_s_sum": sum(t["wall_s"] for t in ran)})
+            "eval_samples": sum(t["eval_samples"] or 0 for t in ran),
+            "unit_wall_s_sum": sum(t["wall_s"] for t in ran)}, experiments.sweep_rows)
     finally:
         d.close()
     if not args.quiet:

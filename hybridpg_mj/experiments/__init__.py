@@ -45,3 +45,9 @@ def load_entry_point(entry_point: str):
     module, _, attr = entry_point.partition(":")
     with deferred():  # a signal never leaves numpy or MuJoCo half-imported
         return getattr(importlib.import_module(module), attr)
+
+
+def sweep_rows(kind: str, summary: dict) -> list[dict]:
+    """The ``summary.parquet`` rows of one sweep point of experiment ``kind`` (its
+    ``Experiment.sweep.rows``)."""
+    return load(kind).sweep.rows(summary)

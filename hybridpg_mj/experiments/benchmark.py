@@ -47,7 +47,14 @@ from hybridpg_mj.experiments.outcomes import (
     rate_intervals,
     samples_to_fraction,
 )
-from hybridpg_mj.experiments.protocol import MAX_THREADS, Experiment, Shortcut, Stage, build_config
+from hybridpg_mj.experiments.protocol import (
+    MAX_THREADS,
+    Experiment,
+    Shortcut,
+    Stage,
+    Sweepable,
+    build_config,
+)
 from hybridpg_mj.experiments.task import build_plant, lqr_gain, resolve_task, sample_box_gains
 from hybridpg_mj.methods import load as load_method
 from hybridpg_mj.methods.protocol import MethodSpec
@@ -82,9 +89,11 @@ class MethodChoice:
         return self.name if self.preset == "default" else f"{self.name}:{self.preset}"
 
 
-DEFAULT_METHODS = (MethodChoice("zo"), MethodChoice("zo-natural"), MethodChoice("cma-es"),
-                   MethodChoice("nelder-mead"), MethodChoice("powell"),
+DEFAULT_METHODS = (MethodChoice("zo"), MethodChoice("zo-plain"), MethodChoice("zo-natural"),
+                   MethodChoice("cma-es"), MethodChoice("nelder-mead"), MethodChoice("powell"),
                    MethodChoice("random-search"))
+"""The three built-in searches and four external baselines (``sb3-ars``, which pulls torch
+and steps one environment at a time, is opt-in)."""
 
 
 @dataclass(frozen=True)
@@ -160,8 +169,7 @@ class BenchmarkConfig:
         if not 1 <= self.init_batch <= 1_000_000:
             raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
         self.verdict.validate()
-        runs = len(self.tasks) * len(self.methods) * len(self.starts) * len(self.seeds) \
-            * self.runs
+        runs = run_count(self)
         check_memory("benchmark", runs, 1000, 36)
         # the search's samples and about as many again for judging its reports
         check_work("benchmark", 2.0 * runs * (self.budget or 1_152_000), self.max_env_steps)
@@ -425,6 +433,42 @@ def summary(res: BenchmarkResult) -> dict:
     }
 
 
+# ----------------------------------------------------------------------------- as a sweep
+
+
+def run_count(config: BenchmarkConfig) -> int:
+    """Runs of one leaderboard: tasks × methods × starts × seeds × runs."""
+    return len(config.tasks) * len(config.methods) * len(config.starts) \
+        * len(config.seeds) * config.runs
+
+
+def task_budget(config: BenchmarkConfig, task: str) -> int:
+    """Samples per run on ``task`` (``budget``, or the default search preset's there)."""
+    if config.budget is not None:
+        return config.budget
+    tc = task_config(config, task)
+    search = pendulum.search_for(tc.search, build_plant(tc))
+    return search.M * search.rollouts_per_iteration * search.T
+
+
+def sweep_budget(config: BenchmarkConfig) -> int:
+    per_task = len(config.methods) * len(config.starts) * len(config.seeds) * config.runs
+    return sum(per_task * task_budget(config, t) for t in config.tasks)
+
+
+def sweep_samples(res: BenchmarkResult) -> tuple[int, None]:
+    """The samples every run received; the verdict's judging is not counted here."""
+    return int(sum(r.used.sum() for t in res.tasks for r in t.runs)), None
+
+
+def sweep_rows(summary: dict) -> list[dict]:
+    """One ``summary.parquet`` row per leaderboard row (task × method × start)."""
+    return [{"method": r["method"], "task": r["task"], "start": r["start"],
+             "stabilised_rate": r["stabilised_rate"], "certified_rate": r["certified_rate"],
+             "samples_to_98pct_median": r["samples_to_98pct"],
+             "final_gap_median": r["final_gap"]} for r in summary["leaderboard"]]
+
+
 SPEC = Experiment(
     name="benchmark", help="the leaderboard: tasks x methods x starts x seeds",
     config_type=BenchmarkConfig, presets=CONFIG_PRESETS, run=run_benchmark,
@@ -435,4 +479,6 @@ SPEC = Experiment(
                Shortcut("--seeds", "seeds", "root seeds, e.g. 0-4 or 0,3,7",
                         bounds=(0, 2**63 - 1)),
                Shortcut("--threads", "threads", "rollout threads (default: all cores)",
-                        bounds=(1, MAX_THREADS))))
+                        bounds=(1, MAX_THREADS))),
+    sweep=Sweepable(runs=run_count, budget=sweep_budget, samples=sweep_samples,
+                    rows=sweep_rows))

@@ -67,6 +67,7 @@ from hybridpg_mj.experiments.protocol import (
     Experiment,
     Shortcut,
     identifier,
+    search_sweep,
 )
 from hybridpg_mj.experiments.task import (  # noqa: F401  (PendulumConfig's sub-configs)
     LINEAR_MODEL,
@@ -424,4 +425,5 @@ SPEC = Experiment(
     shortcuts=(*PLANT_SHORTCUTS, LINEAR_MODEL, *SEARCH_SHORTCUTS,
                Shortcut("--seeds", "seeds", "several root seeds into one result, e.g. 0-4 or "
                         "0,3,7 (replaces --seed)", bounds=(0, 2**63 - 1))),
-    plant_settings=plant_settings, notices=plant_notices, recordable=True)
+    plant_settings=plant_settings, notices=plant_notices, recordable=True,
+    sweep=search_sweep(lambda c: 2 * c.runs * len(c.root_seeds)))

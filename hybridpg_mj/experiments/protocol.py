@@ -74,6 +74,49 @@ class Experiment:
     recordable: bool = False
     """Whether ``--rerun`` can record this experiment (:mod:`hybridpg_mj.record`)."""
     companion: Companion | None = None
+    sweep: Sweepable | None = None
+    """How ``hybridpg sweep`` counts and tabulates one unit of this experiment; ``None``:
+    not a sweep kind."""
+
+
+@dataclass(frozen=True)
+class Sweepable:
+    """What a sweep needs to know of an experiment beyond its ``run`` and ``summarise``."""
+
+    runs: Callable[[Any], int]
+    """``runs(config)``: the runs one unit of ``config`` advances (every method's)."""
+    budget: Callable[[Any], int]
+    """``budget(config)``: search samples of one unit if no run stops early."""
+    samples: Callable[[Any], tuple[int, int | None]]
+    """``samples(result)``: (search samples spent, evaluation samples; ``None``: not
+    counted by this experiment)."""
+    rows: Callable[[Mapping], list[dict]]
+    """``rows(summary)``: the ``summary.parquet`` rows of one point's ``summary.json``
+    object, each ``{"method", "ell", "task", "start", **metrics}`` (a key left out is
+    null; the metric names are :data:`hybridpg_mj.files.sweepdir.METRICS`)."""
+
+
+def method_rows(summary: Mapping) -> list[dict]:
+    """``Sweepable.rows`` of a search experiment: one row per method (per ℓ where its entry
+    is a list of ℓ entries) with the metrics its summary has."""
+    return [{"method": method, **e}
+            for method, entry in summary["methods"].items()
+            for e in (entry if isinstance(entry, list) else [entry])]
+
+
+def search_sweep(runs: Callable[[Any], int]) -> Sweepable:
+    """The :class:`Sweepable` of an experiment whose unit is ``runs(config)`` searches of
+    ``M`` iterations (``result.search`` holds their samples)."""
+
+    def budget(config: Any) -> int:
+        s = config.search
+        return runs(config) * s.M * s.rollouts_per_iteration * s.T
+
+    def samples(result: Any) -> tuple[int, int | None]:
+        return (int(result.search.samples[:, -1].sum()),
+                int(result.search.eval_samples.sum()))
+
+    return Sweepable(runs=runs, budget=budget, samples=samples, rows=method_rows)
 
 
 def build_config(exp: Experiment, preset: str, layers: Sequence[Mapping]) -> Any:

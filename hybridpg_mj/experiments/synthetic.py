@@ -105,6 +105,7 @@ from hybridpg_mj.experiments.protocol import (
     Companion,
     Experiment,
     identifier,
+    search_sweep,
 )
 from hybridpg_mj.search import Iteration, SearchConfig, SearchResult, policy_search
 from hybridpg_mj.search.newton import Optima, reference_optima
@@ -449,6 +450,7 @@ SPEC = Experiment(
     config_type=SyntheticConfig, presets=CONFIG_PRESETS, run=run_synthetic,
     summarise=summary, out_name=lambda c: f"synthetic-{identifier(c.preset, 'preset')}",
     iterations=lambda c: c.search.M, shortcuts=SEARCH_SHORTCUTS, recordable=True,
+    sweep=search_sweep(lambda c: 2 * c.runs * len(c.ells)),
     companion=Companion(
         "--theory", "also measure the ℓ threshold against Theorem 1 on 20 fixed systems (5 "
         "when --runs < 20): theory/threshold.json", "hybridpg_mj.experiments.theory:SPEC",

@@ -10,7 +10,7 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,7 @@ UNITS = "units"
 
 
 SUMMARY_TABLE = "summary.parquet"
-SUMMARY_SCHEMA_VERSION = 1
+SUMMARY_SCHEMA_VERSION = 2
 """Layout version of ``summary.parquet`` (its ``schema`` column)."""
 
 
@@ -132,9 +132,9 @@ class SweepDir:
         self.done[unit.id] = json.loads(dumps(rec))
         self.write_manifest()
 
-    def finish(self, timing: dict) -> dict:
-        """Write ``summary.parquet``, ``summary.json`` and ``timing.json`` from the unit
-        files; status complete."""
+    def finish(self, timing: dict, rows_of: RowsOf) -> dict:
+        """Write ``summary.parquet`` (its rows by ``rows_of``), ``summary.json`` and
+        ``timing.json`` from the unit files; status complete."""
         points = []
         for u in self.plan.units:
             rec = self.done[u.id]
@@ -146,7 +146,7 @@ class SweepDir:
                    "units": len(points), "points": points}
         # the table first: a summary.json is never without its summary.parquet
         _atomic_write(self.out / SUMMARY_TABLE,
-                      table_bytes(summary_table(json.loads(dumps(summary)))))
+                      table_bytes(summary_table(json.loads(dumps(summary)), rows_of)))
         _atomic_write(self.out / "summary.json", dumps(summary, indent=2) + "\n")
         units = {uid: self.done[uid]["timing"] for uid in sorted(self.done)}
         _atomic_write(self.out / "timing.json", dumps({**timing, "units": units}, indent=2)
@@ -165,20 +165,23 @@ _HEAD = [field("schema", pa.int64()), field("unit", pa.string()),
          field("kind", pa.string()), field("name", pa.string()), field("preset", pa.string()),
          field("error", pa.string(), nullable=True)]
 _TAIL = [field("method", pa.string(), nullable=True), field("ell", pa.float64(), nullable=True),
+         field("task", pa.string(), nullable=True), field("start", pa.string(), nullable=True),
          *(field(k, pa.float64(), nullable=True) for k in (
              "stabilised_rate", "certified_rate", "improvement_median", "samples_median",
-             "samples_to_98pct_median"))]
+             "samples_to_98pct_median", "final_gap_median"))]
 METRICS = {"stabilised_rate": None, "certified_rate": None,
            "improvement_median": -math.inf, "samples_median": math.inf,
-           "samples_to_98pct_median": math.inf}
-"""The per-method metrics of ``summary.parquet`` and what a JSON ``null`` of each stands for
+           "samples_to_98pct_median": math.inf, "final_gap_median": math.inf}
+"""The per-row metrics of ``summary.parquet`` and what a JSON ``null`` of each stands for
 (the ``summary.json`` contract: an improvement quantile is null when it is −∞, a sample
-count null when it is "never", ∞)."""
+count or a gap null when it is "never" or unbounded, ∞)."""
 
 
-def summary_table(summary: Mapping) -> pa.Table:
+def summary_table(summary: Mapping, rows_of: RowsOf) -> pa.Table:
     """``summary.parquet`` of a sweep's ``summary.json`` object: one row per grid point ×
-    method (× ℓ for the synthetic family, whose summary has one entry per ℓ).
+    the rows its experiment tabulates (``rows_of(kind, summary)``, the experiment's
+    ``Experiment.sweep.rows``: a search experiment's methods, × ℓ for the synthetic family;
+    a leaderboard's task × method × start).
 
     Columns: ``schema`` (int64, :data:`SUMMARY_SCHEMA_VERSION`), ``unit``, ``experiment``
     and ``point`` (1-based, as in ``summary.json``), ``kind``, ``name``, ``preset``,
@@ -187,16 +190,18 @@ def summary_table(summary: Mapping) -> pa.Table:
     dotted key (``search.eta``; null where the point's experiment has no such key; the type
     follows the values: int64, float64, bool, string or a list, and a key whose values mix
     kinds across experiments holds their JSON text), then ``method`` (string), ``ell``
-    (float64; null for a pendulum point) and the :data:`METRICS` as float64 (null where the
-    summary has no such number, e.g. ``samples_to_98pct_median`` of a synthetic point; −∞ /
-    ∞ where ``summary.json`` writes null for them).  Strings are plain strings, not
-    categoricals: the method and outcome sets are the experiments' (``runs.parquet``)."""
+    (float64; null but for a synthetic point), ``task`` and ``start`` (strings; null but for a
+    benchmark point) and the :data:`METRICS` as float64 (null where the summary has no such
+    number, e.g. ``samples_to_98pct_median`` of a synthetic point; −∞ / ∞ where
+    ``summary.json`` writes null for them).  Strings are plain strings, not categoricals:
+    the method and outcome sets are the experiments' (``runs.parquet``)."""
     points = list(summary["points"])
     keys: dict[str, None] = {}
     for p in points:
         keys.update(dict.fromkeys(p["grid"]))
     fixed = {f.name for f in _HEAD + _TAIL}
     grid_name = {k: (k if k not in fixed else f"grid.{k}") for k in keys}
+    labels = ("method", "ell", "task", "start")
     rows: list[dict] = []
     for p in points:
         head = {"schema": SUMMARY_SCHEMA_VERSION, "unit": p["unit"],
@@ -205,13 +210,12 @@ def summary_table(summary: Mapping) -> pa.Table:
         grid = {k: p["grid"][k] if k in p["grid"] else None for k in keys}
         s = p["summary"]
         if s is None:
-            rows.append({**head, "grid": grid, "method": None, "ell": None,
+            rows.append({**head, "grid": grid, **dict.fromkeys(labels),
                          **dict.fromkeys(METRICS)})
             continue
-        for method, entry in s["methods"].items():
-            for e in (entry if isinstance(entry, list) else [entry]):
-                rows.append({**head, "grid": grid, "method": method, "ell": e.get("ell"),
-                             **{k: _metric(e, k) for k in METRICS}})
+        for e in rows_of(p["kind"], s):
+            rows.append({**head, "grid": grid, **{k: e.get(k) for k in labels},
+                         **{k: _metric(e, k) for k in METRICS}})
     columns = {f.name: [r[f.name] for r in rows] for f in _HEAD + _TAIL}
     grid_arrays = [_grid_column(grid_name[k], [r["grid"][k] for r in rows]) for k in keys]
     head = conform({f.name: columns[f.name] for f in _HEAD}, declare(_HEAD))
@@ -220,6 +224,11 @@ def summary_table(summary: Mapping) -> pa.Table:
                                                                       strict=True)), *_TAIL]
     return pa.Table.from_arrays([*head.columns, *grid_arrays, *tail.columns],
                                 schema=declare(fields))
+
+
+RowsOf = Callable[[str, Mapping], list[dict]]
+"""``rows_of(kind, summary)``: the table rows of one point's summary (see
+:class:`hybridpg_mj.experiments.protocol.Sweepable`)."""
 
 
 def _metric(entry: Mapping, key: str) -> float | None:

@@ -7,7 +7,7 @@ The sweep file (TOML; JSON also read) is a list of experiments, each a preset pl
 settings plus a grid::
 
     [[experiment]]
-    kind = "pendulum"              # a registered experiment: pendulum, synthetic
+    kind = "pendulum"              # a registered experiment: pendulum, synthetic, benchmark
     name = "eta-r"                 # optional label (default: "<kind>-<index>")
     plant = "cartpole"             # any other key is a config field (as in config.json) ...
     preset = "default"             # ... except preset, the starting config (default "default")
@@ -21,13 +21,17 @@ no ``grid`` means one point.  Top-level keys: ``experiment`` (required) and ``de
 Every point is resolved to a full config and validated before anything is written; an error
 is one line naming the experiment, the point and the key (exit status 2).
 
-**Units.** A work unit is one experiment x one grid point: one config, run whole (both
-methods, all its ``runs``) by the experiment's pure ``run``.  A grid over ``seed`` is how a
+**Units.** A work unit is one experiment x one grid point: one config, run whole (every
+method, all its ``runs``) by the experiment's pure ``run``.  A grid over ``seed`` is how a
 sweep gets more seeds; runs are not split further, because a run's randomness is keyed by
 ``(seed, method, run index)`` but the summary's quantiles need every run of a seed, and the
-model-free starting gains of a pendulum seed are one sequential draw.  A unit's result is a
-function of its config alone (not of the backend, the worker count or the rollout threads), so
-any schedule gives the same ``summary.json`` (tested: 1 vs 2 workers, local vs Ray).
+model-free starting gains of a pendulum seed are one sequential draw.  A leaderboard
+(``kind = "benchmark"``) is split by a grid over ``tasks`` (one card per unit, e.g.
+``grid = { tasks = [["cartpole"], ["double-cartpole"]] }``): a task's best known ``C*`` is
+taken over every run on it, so a unit must hold all of a task's methods and seeds.  A unit's
+result is a function of its config alone (not of the backend, the worker count or the
+rollout threads), so any schedule gives the same ``summary.json`` (tested: 1 vs 2 workers,
+local vs Ray).
 
 **The directory** (written incrementally, so not swapped in whole like ``ResultsDir``)::
 
@@ -61,7 +65,7 @@ from pathlib import Path
 from typing import Any
 
 from hybridpg_mj import experiments
-from hybridpg_mj.config import flatten, load_file, nest, to_dict
+from hybridpg_mj.config import flatten, from_dict, load_file, nest, to_dict
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.protocol import build_config
 from hybridpg_mj.jobs.units import Unit
@@ -70,8 +74,8 @@ from hybridpg_mj.jsonio import dumps, jsonable
 RESERVED = ("kind", "name", "preset", "set", "grid")
 TOP_LEVEL = ("experiment", "description")
 MAX_UNITS = 100_000
-KINDS = ("pendulum", "synthetic")
-"""The experiments a sweep can run: those whose runs are searches with a summary per method."""
+KINDS = ("pendulum", "synthetic", "benchmark")
+"""The experiments a sweep can run: those that declare how (``Experiment.sweep``)."""
 
 
 # ----------------------------------------------------------------------------- the plan
@@ -97,14 +101,9 @@ def _digest(obj: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _runs_per_unit(config: Any) -> int:
-    """Runs one unit advances: both methods x runs (x ells for the synthetic family)."""
-    return 2 * config.runs * len(getattr(config, "ells", (None,)))
-
-
-def sample_budget(config: Any) -> int:
-    s = config.search
-    return _runs_per_unit(config) * s.M * s.rollouts_per_iteration * s.T
+def sample_budget(kind: str, config: Any) -> int:
+    """Search samples of one unit if no run stops early."""
+    return experiments.load(kind).sweep.budget(config)
 
 
 def load_plan(path: Path) -> Plan:
@@ -170,7 +169,7 @@ def load_plan(path: Path) -> Plan:
             doc = {"experiment": kind, **to_dict(config)}
             uid = f"e{i + 1:02d}-p{j + 1:04d}-{_digest(doc)[:10]}"
             units.append(Unit(uid, kind, i, name, j, point, overrides, doc,
-                              sample_budget(config)))
+                              sample_budget(kind, config)))
             if len(units) > MAX_UNITS:
                 raise InputError(f"{where}: more than {MAX_UNITS} units")
     return Plan(path, text, units)
@@ -193,22 +192,18 @@ def _grid(entry: Mapping, fixed: Mapping, at: str) -> dict[str, list]:
 
 
 def format_plan(plan: Plan) -> str:
-    """``--print-plan``: one line per unit and the totals.  A unit's runs read as its config
-    says (``runs=4 per method``, synthetic: ``per method x 3 ells``), then the total of
-    both methods."""
+    """``--print-plan``: one line per unit (its grid point, the runs it advances, every
+    method's, and its sample budget) and the totals."""
     lines = []
     for u in plan.units:
         grid = " ".join(f"{k}={dumps(v)}" for k, v in u.grid.items()) or "(single point)"
-        ells = u.config.get("ells")
-        per = "" if ells is None else f" x {len(ells)} ell{'s' if len(ells) != 1 else ''}"
-        lines.append(f"{u.id}  {u.name:<16} {grid}  runs={u.config['runs']} per method{per} "
-                     f"({_runs_per_unit_doc(u)} in all)  budget={u.sample_budget:,}")
+        exp = experiments.load(u.kind)
+        runs = exp.sweep.runs(from_dict(exp.config_type, _fields(u.config)))
+        lines.append(f"{u.id}  {u.name:<16} {grid}  runs={runs}  budget={u.sample_budget:,}")
     lines.append(f"{len(plan.units)} units, sample budget {plan.sample_budget:,} "
                  f"(search samples if no run stops early), plan {plan.hash[:12]}")
     return "\n".join(lines)
 
 
-def _runs_per_unit_doc(u: Unit) -> int:
-    return 2 * u.config["runs"] * len(u.config.get("ells", [None]))
-
-
+def _fields(doc: dict) -> dict:
+    return {k: v for k, v in doc.items() if k != "experiment"}

@@ -49,8 +49,7 @@ def execute_unit(kind: str, config: dict, threads: int | None) -> dict:
     try:
         res = exp.run(cfg, None)
         summary, error = jsonable(exp.summarise(res)), None
-        samples = int(res.search.samples[:, -1].sum())
-        eval_samples = int(res.search.eval_samples.sum())
+        samples, eval_samples = exp.sweep.samples(res)
     except InputError as err:
         summary, error, samples, eval_samples = None, " ".join(str(err).split()), 0, 0
     return {"summary": summary, "error": error,

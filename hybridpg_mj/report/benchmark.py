@@ -73,7 +73,7 @@ def write(res: BenchmarkResult, d) -> dict:
     write_table(d.file("runs.parquet"), _table(records(res), runs_schema()))
     prof = profile(res)
     write_table(d.file("profile.parquet"), _table(prof, profile_schema()))
-    d.file("leaderboard.md").write_text(markdown(s) + "\n")
+    d.file("leaderboard.md").write_text(markdown(s) + "\n\n" + pivot(s["leaderboard"]) + "\n")
     draw_profile(Path(d.file("profile")), prof, s["profile_tolerance"])
     return s
 
@@ -102,6 +102,36 @@ def markdown(s: dict) -> str:
             f"{_num(r['samples_to_98pct'])} [{_num(r['samples_to_98pct_lo'])}, "
             f"{_num(r['samples_to_98pct_hi'])}] | {gap} | {r['errors']} |")
     return "\n".join(lines)
+
+
+def pivot(rows: list[dict]) -> str:
+    """Leaderboard rows as one Markdown table with a column per task: each cell is
+    "stabilised · median samples to 98 % [95 %] · runs that reached 98 % / runs"."""
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    keys = list(dict.fromkeys((r["method"], r["start"]) for r in rows))
+    cell = {(r["task"], r["method"], r["start"]): r for r in rows}
+    lines = ["| method | start | " + " | ".join(tasks) + " |",
+             "|---|---|" + "---|" * len(tasks)]
+    for method, start in keys:
+        cells = []
+        for t in tasks:
+            r = cell.get((t, method, start))
+            if r is None:
+                cells.append("")
+                continue
+            reached = round(r["reached_98pct_rate"] * r["runs"])
+            cells.append(f"{100 * r['stabilised_rate']:.0f} % · {_count(r['samples_to_98pct'])}"
+                         f" [{_count(r['samples_to_98pct_lo'])}, "
+                         f"{_count(r['samples_to_98pct_hi'])}] · {reached}/{r['runs']}")
+        lines.append(f"| {method} | {start} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _count(v) -> str:
+    """A sample count as the README writes it: 9,600; 230 k; ∞ (never, or null)."""
+    if v is None or not np.isfinite(v):
+        return "∞"
+    return f"{v:,.0f}" if v < 10_000 else f"{v / 1000:,.0f} k"
 
 
 def table(s: dict, out) -> str:

@@ -6,10 +6,13 @@ sweep written before that table existed): for every experiment of the sweep (its
 and every key of its grid, ``DIR/figures/<name>_vs_<key>.png`` (non-alphanumerics of both
 as ``_``), written atomically (a temporary file in ``DIR/figures``, then ``os.replace``).
 The x axis is the key's values, sorted, evenly spaced (so a log-spaced η reads well); each
-method has one line in two panels: the stabilised rate, the mean over the experiment's other
-grid axes (and over ℓ for the synthetic family), and the median improvement over LQR in %,
-the median over the same points of the points' ``improvement_median`` (a gap where that is
-−∞: the median run failed).  Points whose unit failed to run are left out.
+method (a leaderboard's method × start) has one series in two panels: the stabilised rate,
+the mean over the experiment's other grid axes (and over ℓ for the synthetic family), and
+the median improvement over LQR in %, the median over the same points of the points'
+``improvement_median`` (a gap where that is −∞: the median run failed); for a leaderboard,
+the median samples to 98 % instead (log axis).  Points whose unit failed to run are left
+out.  A sweep with leaderboard points also gets ``DIR/figures/leaderboard.md``: their rows
+in one table, a column per task.
 
 **Sensitivity maps** (:func:`sensitivity_maps`): reads ``DIR/summary.json`` and each unit's
 full config (``DIR/units/*.json``).  Per plant (the experiment names' prefix, e.g.
@@ -33,7 +36,6 @@ import math
 import os
 import re
 from collections import defaultdict
-from collections.abc import Iterable
 from pathlib import Path
 
 import matplotlib
@@ -210,31 +212,43 @@ def _j_t_lines(groups: dict[str, list[dict]], plant: str, out_dir: Path) -> list
 
 
 def table(summary: dict) -> str:
-    """A short text table: per point, each method's stabilised rate."""
+    """A short text table: per point, each row's stabilised rate (a leaderboard point: its
+    leaderboard, one column per task, see :func:`leaderboard`)."""
+    from hybridpg_mj import experiments
+
     lines = []
     for p in summary["points"]:
         grid = " ".join(f"{k}={dumps(v)}" for k, v in p["grid"].items())
         if p["error"] is not None:
             lines.append(f"{p['name']:<16} {grid}  error: {p['error']}")
             continue
-        lines.append(f"{p['name']:<16} {grid}  {_rates(p['kind'], p['summary'])}")
-    return "\n".join(lines)
+        if p["kind"] == "benchmark":
+            continue
+        rates: dict[str, list[float]] = defaultdict(list)
+        for r in experiments.sweep_rows(p["kind"], p["summary"]):
+            rates[r["method"]].append(r["stabilised_rate"])
+        lines.append(f"{p['name']:<16} {grid}  " + ", ".join(
+            f"{m} stabilised {sum(v) / len(v):.0%}" for m, v in rates.items()))
+    board = leaderboard(summary)
+    return "\n".join(lines + ([board] if board else []))
 
 
-def _rates(kind: str, s: dict) -> str:
-    parts = []
-    for method, m in s["methods"].items():
-        rows: Iterable[dict] = m if isinstance(m, list) else [m]
-        rate = [r["stabilised_rate"] for r in rows]
-        parts.append(f"{method} stabilised {sum(rate) / len(rate):.0%}")
-    return ", ".join(parts)
+def leaderboard(summary: dict) -> str:
+    """The leaderboard points' rows as one Markdown table (a column per task; empty if the
+    sweep has no benchmark point).  Each task's C* is its own unit's."""
+    from hybridpg_mj.report.benchmark import pivot
+
+    rows = [r for p in summary["points"] if p["kind"] == "benchmark" and p["summary"]
+            for r in p["summary"]["leaderboard"]]
+    return pivot(rows) if rows else ""
 
 
 # ----------------------------------------------------------------------- figures per grid axis
 
 FIXED_COLUMNS = ("schema", "unit", "experiment", "point", "kind", "name", "preset", "error",
-                 "method", "ell", "stabilised_rate", "certified_rate", "improvement_median",
-                 "samples_median", "samples_to_98pct_median")
+                 "method", "ell", "task", "start", "stabilised_rate", "certified_rate",
+                 "improvement_median", "samples_median", "samples_to_98pct_median",
+                 "final_gap_median")
 """The columns of ``summary.parquet`` that are not grid keys."""
 
 
@@ -248,7 +262,10 @@ def summary_rows(sweep_dir: Path) -> list[dict]:
     sweep_dir = Path(sweep_dir)
     if (sweep_dir / SUMMARY_TABLE).exists():
         return pq.read_table(sweep_dir / SUMMARY_TABLE).to_pylist()
-    return summary_table(json.loads((sweep_dir / "summary.json").read_text())).to_pylist()
+    from hybridpg_mj import experiments
+
+    return summary_table(json.loads((sweep_dir / "summary.json").read_text()),
+                         experiments.sweep_rows).to_pylist()
 
 
 def redraw(sweep_dir: Path, traces: bool = False) -> list[Path]:
@@ -277,6 +294,14 @@ def redraw(sweep_dir: Path, traces: bool = False) -> list[Path]:
         for axis in axes:
             paths.append(_axis_figure(group, name, axis, [a for a in axes if a != axis],
                                       out_dir / f"{_slug(name)}_vs_{_slug(axis)}.png"))
+    board = leaderboard(json.loads((sweep_dir / "summary.json").read_text()))
+    if board:
+        path = out_dir / "leaderboard.md"
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        tmp.write_text(board + "\n")
+        with deferred():
+            os.replace(tmp, path)
+        paths.append(path)
     return paths
 
 
@@ -296,27 +321,38 @@ def _axis_figure(rows: list[dict], name: str, axis: str, others: list[str],
     values = sorted({_key(r[axis]) for r in rows if r[axis] is not None})
     xs = np.arange(len(values))
     kind = rows[0]["kind"]
+    board = kind == "benchmark"  # a second panel of samples to 98 %, not improvement
+    metric = "samples_to_98pct_median" if board else "improvement_median"
+    series = list(dict.fromkeys((r["method"], r["start"]) for r in ok))
     fig, (ax_rate, ax_imp) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    for m in METHODS:
+    for k, (m, start) in enumerate(series):
         rate, imp = [], []
         for v in values:
-            sel = [r for r in ok if r["method"] == m and _key(r[axis]) == v]
+            sel = [r for r in ok if (r["method"], r["start"]) == (m, start)
+                   and _key(r[axis]) == v]
             r_ = [r["stabilised_rate"] for r in sel if r["stabilised_rate"] is not None]
-            i_ = [r["improvement_median"] for r in sel if r["improvement_median"] is not None]
+            i_ = [r[metric] for r in sel if r[metric] is not None]
             rate.append(np.mean(r_) if r_ else np.nan)
             med = np.median(i_) if i_ else np.nan
-            imp.append(100 * med if np.isfinite(med) else np.nan)
-        ax_rate.plot(xs, rate, "o-", color=COLORS[m], label=TITLES[m])
-        ax_imp.plot(xs, imp, "o-", color=COLORS[m], label=TITLES[m])
+            imp.append((med if board else 100 * med) if np.isfinite(med) else np.nan)
+        label = TITLES.get(m, m) + ("" if start is None else f" from {start}")
+        style = {"color": COLORS.get(m, f"C{k % 10}"),
+                 "ls": "--" if start == "box" else "-"}
+        ax_rate.plot(xs, rate, "o", label=label, **style)
+        ax_imp.plot(xs, imp, "o", label=label, **style)
     labels = [_label(v[1]) for v in values]
     for ax in (ax_rate, ax_imp):
         ax.set_xticks(xs, labels)
         ax.set_xlabel(axis)
     ax_rate.set_ylim(-0.05, 1.05)
     ax_rate.set_ylabel("stabilised rate" + (" (mean over the other axes)" if others else ""))
-    ax_imp.axhline(0.0, color="k", lw=0.8, ls=":")
-    ax_imp.set_ylabel("median improvement over LQR [%] (gap: −∞)")
-    ax_rate.legend(fontsize=8)
+    if board:
+        ax_imp.set_yscale("log")
+        ax_imp.set_ylabel("median samples to 98 % of the improvement (gap: never)")
+    else:
+        ax_imp.axhline(0.0, color="k", lw=0.8, ls=":")
+        ax_imp.set_ylabel("median improvement over LQR [%] (gap: −∞)")
+    ax_rate.legend(fontsize=7 if len(series) > 4 else 8)
     errors = sum(1 for r in rows if r["error"] is not None)
     over = f"; mean / median over {', '.join(others)}" if others else ""
     over += " and ℓ" if kind == "synthetic" else ""
