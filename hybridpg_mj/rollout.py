@@ -4,7 +4,10 @@ This is the hot path.  :class:`ClosedLoop` holds ``b`` closed loops at once: the
 simulator advances all of them (MuJoCo: in C, across threads), and the feedback, the
 cost and the divergence test are computed for the whole batch in numpy between steps.
 It can be advanced in chunks (the verdict in :mod:`hybridpg_mj.verdict` extends the
-horizon of the loops it has not decided yet) and only on chosen rows.
+horizon of the loops it has not decided yet) and only on chosen rows, and its rows can be
+reloaded with new gains and states: a :class:`Scheduler` keeps one large batch busy with many
+*jobs* (generators that ask for :class:`Advance` of their rows and return a result), so the
+policy search's rollouts and the verdicts on its iterates share every simulator call.
 
 The cost is Algorithm 2's ``Σ_{t=0}^{T} (x_tᵀ Q x_t + u_tᵀ R u_t)`` with ``u_t = -K x_t``:
 ``T + 1`` terms and ``T`` transitions (the samples a rollout costs).  A plant with
@@ -24,7 +27,9 @@ Whether a gain is a controller is decided by :func:`hybridpg_mj.verdict.judge`.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -109,12 +114,15 @@ class ClosedLoop:
                  R: np.ndarray, *, threads: int | None = None, bound: float = 1e4):
         K, X0 = _batch_inputs(plant, K, x0)
         self.b, self.n, self.p = K.shape[0], plant.n, plant.p
+        self.dt = plant.dt
+        """Time step (s) of the plant."""
         self.x0 = np.array(X0)
         self.sim = plant.simulator(self.b, threads)
         self.sim.set_state(X0)
+        self._bound_factor = bound
         self._bound = bound * np.maximum(1.0, np.abs(X0).max(axis=1))
         self._q, self._r = _quad_terms(np.asarray(Q, float)), _quad_terms(np.asarray(R, float))
-        self._cols = [np.ascontiguousarray(K[:, :, j]) for j in range(self.n)]  # (b, p) each
+        self._cols = [np.array(K[:, :, j]) for j in range(self.n)]  # (b, p) each
         self.x = np.array(X0)
         """``(b, n)`` current state (zero for parked systems)."""
         self.t = np.zeros(self.b, dtype=np.int64)
@@ -124,29 +132,71 @@ class ClosedLoop:
         self._acc_x = np.zeros((self.b, self.n))  # Σ_t x_t ⊙ (Q x_t), summed over columns later
         self._acc_u = np.zeros((self.b, self.p))
 
+    @classmethod
+    def empty(cls, plant: Plant, b: int, Q: np.ndarray, R: np.ndarray, *,
+              threads: int | None = None, bound: float = 1e4) -> ClosedLoop:
+        """``b`` free rows (parked at the origin, never stepped) for :meth:`load`."""
+        loop = cls(plant, np.zeros((b, plant.p, plant.n)), np.zeros(plant.n), Q, R,
+                   threads=threads, bound=bound)
+        loop.alive[:] = False
+        return loop
+
+    def load(self, rows: np.ndarray, K: np.ndarray, x0: np.ndarray) -> None:
+        """Start new loops in ``rows: (k,)``: gains ``K: (k, p, n)`` from ``x0: (k, n)``, as a
+        fresh :class:`ClosedLoop` of them would (zero cost, ``t = 0``, not diverged)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        x0 = np.asarray(x0, dtype=float)
+        self.sim.set_rows(rows, x0)
+        self.x0[rows] = x0
+        self.x[rows] = x0
+        self._bound[rows] = self._bound_factor * np.maximum(1.0, np.abs(x0).max(axis=1))
+        for j in range(self.n):
+            self._cols[j][rows] = K[:, :, j]
+        self.t[rows] = 0
+        self.alive[rows] = True
+        self._acc_x[rows] = 0.0
+        self._acc_u[rows] = 0.0
+
+    def release(self, rows: np.ndarray) -> None:
+        """Park ``rows``: they are no longer stepped (free for :meth:`load`)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        self.alive[rows] = False
+        self.sim.park(rows)
+        self.x[rows] = 0.0
+
     @property
     def cost(self) -> np.ndarray:
         """``(b,)`` the sum of the stage costs accumulated so far."""
         return self._acc_x.sum(axis=1) + self._acc_u.sum(axis=1)
+
+    def cost_of(self, rows: np.ndarray) -> np.ndarray:
+        """``(k,)`` :attr:`cost` of ``rows`` (the same numbers)."""
+        return self._acc_x[rows].sum(axis=1) + self._acc_u[rows].sum(axis=1)
 
     @property
     def diverged(self) -> np.ndarray:
         """``(b,)`` left the bound, went non-finite, or the simulator faulted."""
         return ~self.alive | self.sim.faulted()
 
-    def run(self, steps: int, rows: np.ndarray | None = None, *, accumulate: bool = True,
-            final_term: bool = True, trajectories: bool = False):
+    def run(self, steps: int, rows: np.ndarray | None = None, *,
+            accumulate: bool | np.ndarray = True, final_term: bool | np.ndarray = True,
+            trajectories: bool = False):
         """Advance the systems ``rows`` (bool ``(b,)``, default all) by ``steps`` transitions.
 
-        With ``accumulate`` the stage costs of ``x_t, u_t`` before each transition are
-        added (and those of the last state if ``final_term``).  Returns ``(X, U)``,
+        With ``accumulate`` (a bool, or bool ``(b,)`` per row) the stage costs of ``x_t,
+        u_t`` before each transition are added (and those of the last state where
+        ``final_term``, likewise a bool or per row).  ``run(s1, final_term=False)`` then
+        ``run(s2)`` adds exactly what ``run(s1 + s2)`` adds.  Returns ``(X, U)``,
         ``(b, steps + 1, ·)`` trajectories of all rows, when ``trajectories``.
         """
         b, n, p = self.b, self.n, self.p
         chosen = np.ones(b, dtype=bool) if rows is None else np.asarray(rows, dtype=bool)
+        adds = chosen & np.broadcast_to(np.asarray(accumulate, dtype=bool), (b,))
+        adds_last = adds & np.broadcast_to(np.asarray(final_term, dtype=bool), (b,))
         alive, sim, cols, x = self.alive, self.sim, self._cols, self.x
         live = np.flatnonzero(alive & chosen)
         everyone = live.size == b
+        summed, summed_last = np.flatnonzero(alive & adds), np.flatnonzero(alive & adds_last)
         bound_min = self._bound[live].min() if live.size else np.inf
         u = np.empty((b, p))
         X_all = np.zeros((b, steps + 1, n)) if trajectories else None
@@ -161,15 +211,15 @@ class ClosedLoop:
                     np.clip(u, self._limits[0], self._limits[1], out=u)
                 if not everyone:
                     u[~alive] = 0.0  # a diverged system is parked at the origin with u = 0
-                if accumulate and (t < steps or final_term):
-                    if everyone:
-                        self._q(x, self._acc_x)
-                        self._r(u, self._acc_u)
-                    else:
-                        acc_x, acc_u = self._acc_x[live], self._acc_u[live]
-                        self._q(x[live], acc_x)
-                        self._r(u[live], acc_u)
-                        self._acc_x[live], self._acc_u[live] = acc_x, acc_u
+                add = summed if t < steps else summed_last
+                if add.size == b:
+                    self._q(x, self._acc_x)
+                    self._r(u, self._acc_u)
+                elif add.size:
+                    acc_x, acc_u = self._acc_x[add], self._acc_u[add]
+                    self._q(x[add], acc_x)
+                    self._r(u[add], acc_u)
+                    self._acc_x[add], self._acc_u[add] = acc_x, acc_u
                 if trajectories:
                     X_all[:, t], U_all[:, t] = x, u
                 if t == steps:
@@ -188,9 +238,100 @@ class ClosedLoop:
                     x[~alive] = 0.0
                     live = np.flatnonzero(alive & chosen)
                     everyone = live.size == b
+                    summed = np.flatnonzero(alive & adds)
+                    summed_last = np.flatnonzero(alive & adds_last)
                     bound_min = self._bound[live].min() if live.size else np.inf
         self.x = x
         return (X_all, U_all) if trajectories else None
+
+
+# ----------------------------------------------------------------------------- jobs
+
+
+@dataclass(frozen=True)
+class Advance:
+    """A job's request: advance its loops ``rows`` (indices into the shared loop) by
+    ``steps`` transitions, as :meth:`ClosedLoop.run` with these flags would."""
+
+    rows: np.ndarray
+    steps: int
+    accumulate: bool = True
+    final_term: bool = True
+
+
+Job = Generator[Advance, None, Any]
+"""A computation on some rows of a :class:`ClosedLoop`: it yields :class:`Advance` requests
+(reading the loop's ``x``, ``cost_of``, ``diverged`` and ``t`` between them) and returns its
+result."""
+
+
+def drive(loop: ClosedLoop, job: Job) -> Any:
+    """Run one job alone on ``loop``; return its result."""
+    try:
+        req = next(job)
+        while True:
+            rows = np.zeros(loop.b, dtype=bool)
+            rows[req.rows] = True
+            loop.run(req.steps, rows, accumulate=req.accumulate, final_term=req.final_term)
+            req = job.send(None)
+    except StopIteration as stop:
+        return stop.value
+
+
+class Scheduler:
+    """Many jobs on one :class:`ClosedLoop`, advanced together.
+
+    Each :meth:`tick` advances every pending request by the smallest number of steps any of
+    them still needs, in one :meth:`ClosedLoop.run` (so one simulator call per step for all
+    of them); a request cut by a tick is continued without the final term, which adds
+    exactly what one call would.  A job's rows must not be in another job's requests."""
+
+    def __init__(self, loop: ClosedLoop):
+        self.loop = loop
+        self._pending: list[list] = []  # [job, request, steps left, on_done]
+
+    def submit(self, job: Job, on_done: Callable[[Any], None]) -> None:
+        """Start ``job``; ``on_done(result)`` is called when it returns (perhaps at once)."""
+        try:
+            req = next(job)
+        except StopIteration as stop:
+            on_done(stop.value)
+            return
+        self._pending.append([job, req, req.steps, on_done])
+
+    @property
+    def busy(self) -> bool:
+        return bool(self._pending)
+
+    def tick(self) -> int:
+        """Advance every pending request; finish the jobs that returned.  Returns the steps
+        advanced (0 when nothing is pending)."""
+        if not self._pending:
+            return 0
+        steps = min(p[2] for p in self._pending)
+        b = self.loop.b
+        rows, adds, last = (np.zeros(b, dtype=bool) for _ in range(3))
+        for _, req, left, _ in self._pending:
+            rows[req.rows] = True
+            adds[req.rows] = req.accumulate
+            last[req.rows] = req.final_term and left == steps
+        self.loop.run(steps, rows, accumulate=adds, final_term=last)
+        done, still = [], []
+        for entry in self._pending:
+            entry[2] -= steps
+            if entry[2] > 0:
+                still.append(entry)
+                continue
+            try:
+                entry[1] = entry[0].send(None)
+                entry[2] = entry[1].steps
+                still.append(entry)
+            except StopIteration as stop:
+                done.append((entry[3], stop.value))
+        self._pending = still
+        for on_done, value in done:
+            on_done(value)
+        return steps
 
 
 def evaluate(

@@ -59,7 +59,7 @@ import numpy as np
 
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.plants import Plant
-from hybridpg_mj.rollout import ClosedLoop
+from hybridpg_mj.rollout import Advance, ClosedLoop, Job, drive
 
 OUTCOMES = ("converged", "slow", "fell", "unstable", "diverged")
 """Outcome classes, from best to worst."""
@@ -304,27 +304,45 @@ def judge(plant: Plant, model: LocalModel, systems: np.ndarray, K: np.ndarray, x
     K = np.asarray(K, float)
     b = K.shape[0]
     x0 = np.broadcast_to(np.asarray(x0, float), (b, K.shape[2]))
-    systems = np.broadcast_to(np.asarray(systems, dtype=int), (b,))
-    T, W, chunks = config.steps(plant.dt)
-    cert = certify(model, systems, K)
     loop = ClosedLoop(plant, K, x0, Q, R, threads=threads, bound=config.bound)
-    v0 = cert.norm(loop.x0)
-    envelope = _run_chunk(loop, cert, T, None, accumulate=True, start=v0)
+    return drive(loop, judge_job(loop, np.arange(b), model, systems, K, config, loaded=True))
+
+
+def judge_job(loop: ClosedLoop, rows: np.ndarray, model: LocalModel, systems: np.ndarray,
+              K: np.ndarray, config: VerdictConfig, x0: np.ndarray | None = None, *,
+              loaded: bool = False) -> Job:
+    """:func:`judge` as a job on ``rows: (b,)`` of a shared ``loop`` (a
+    :class:`~hybridpg_mj.rollout.Scheduler` runs many at once); it loads ``K`` from
+    ``x0: (b, n)`` there (unless ``loaded``), frees the rows it has decided and returns the
+    :class:`Judgement`.  The numbers are those of :func:`judge` alone."""
+    K = np.asarray(K, float)
+    b = K.shape[0]
+    rows = np.asarray(rows, dtype=np.int64)
+    systems = np.broadcast_to(np.asarray(systems, dtype=int), (b,))
+    if not loaded:
+        loop.load(rows, K, x0)
+    dt = loop.dt
+    T, W, chunks = config.steps(dt)
+    cert = certify(model, systems, K)
+    v0 = cert.norm(loop.x0[rows])
+    envelope = yield from _run_chunk(loop, rows, cert, T, np.ones(b, dtype=bool),
+                                     accumulate=True, start=v0)
     with np.errstate(over="ignore", invalid="ignore"):
-        truncated = np.where(loop.diverged, np.inf, loop.cost)
-        ratio = np.where(loop.diverged, np.inf,
-                         np.linalg.norm(loop.x, axis=1) / np.linalg.norm(loop.x0, axis=1))
+        diverged = loop.diverged[rows]
+        truncated = np.where(diverged, np.inf, loop.cost_of(rows))
+        ratio = np.where(diverged, np.inf, np.linalg.norm(loop.x[rows], axis=1)
+                         / np.linalg.norm(loop.x0[rows], axis=1))
     code = np.full(b, -1)
     decided_t = np.zeros(b, dtype=np.int64)
     previous = envelope
     for k in range(chunks + 1):
         undecided = code < 0
-        div = undecided & loop.diverged
+        div = undecided & loop.diverged[rows]
         code[div] = SEVERITY["diverged"]
         unstable = undecided & ~div & ~(cert.rho < 1)
         code[unstable] = SEVERITY["unstable"]
         undecided = code < 0
-        v = cert.norm(loop.x)
+        v = cert.norm(loop.x[rows])
         conv = undecided & (v <= cert.level)
         code[conv] = SEVERITY["converged"]
         if k >= 1:  # the first chunk is the transient allowance
@@ -334,39 +352,45 @@ def judge(plant: Plant, model: LocalModel, systems: np.ndarray, K: np.ndarray, x
         else:
             contracting = np.ones(b, dtype=bool)
         code[undecided & ~conv & ~contracting] = SEVERITY["fell"]
-        decided_t[(code >= 0) & (decided_t == 0)] = loop.t[(code >= 0) & (decided_t == 0)]
+        t = loop.t[rows]
+        decided_t[(code >= 0) & (decided_t == 0)] = t[(code >= 0) & (decided_t == 0)]
         undecided = code < 0
         if not undecided.any():
             break
         if k == chunks:
             code[undecided] = SEVERITY["slow"]
-            decided_t[undecided] = loop.t[undecided]
+            decided_t[undecided] = t[undecided]
             break
         previous = envelope
-        envelope = _run_chunk(loop, cert, W, undecided, accumulate=False, start=v)
+        envelope = yield from _run_chunk(loop, rows, cert, W, undecided, accumulate=False,
+                                         start=v)
+    samples = loop.t[rows].copy()
+    loop.release(rows)
     outcome = np.array(OUTCOMES, dtype=object)[code].astype(str)
     failed = np.isin(outcome, list(FAILED))
     return Judgement(outcome=outcome, cost=np.where(failed, np.inf, truncated),
-                     truncated=truncated, rho=cert.rho, decided_s=decided_t * plant.dt,
-                     samples=loop.t.copy(), ratio=ratio)
+                     truncated=truncated, rho=cert.rho, decided_s=decided_t * dt,
+                     samples=samples, ratio=ratio)
 
 
 PIECES = 10
 """Each chunk is simulated in this many pieces; ``‖x‖_P`` at their ends is its envelope."""
 
 
-def _run_chunk(loop: ClosedLoop, cert: Certificate, steps: int, rows: np.ndarray | None, *,
-               accumulate: bool, start: np.ndarray) -> np.ndarray:
-    """Advance ``rows`` by ``steps`` transitions; return ``(b,)`` the chunk's envelope, the
-    largest ``‖x‖_P`` at its start (``start``) and at the ends of its :data:`PIECES` pieces
-    (the same arithmetic as one call: the pieces only add samples of the norm)."""
+def _run_chunk(loop: ClosedLoop, rows: np.ndarray, cert: Certificate, steps: int,
+               chosen: np.ndarray, *, accumulate: bool, start: np.ndarray) -> Job:
+    """Advance ``rows[chosen]`` by ``steps`` transitions; return ``(b,)`` the chunk's
+    envelope, the largest ``‖x‖_P`` at its start (``start``) and at the ends of its
+    :data:`PIECES` pieces (the same arithmetic as one call: the pieces only add samples of
+    the norm).  The rows not chosen (decided) are freed first."""
+    loop.release(rows[~chosen])
     envelope = np.array(start, dtype=float)
     bounds = np.linspace(0, steps, min(PIECES, steps) + 1).round().astype(int)
     for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
-        loop.run(int(hi - lo), rows, accumulate=accumulate,
-                 final_term=i == len(bounds) - 2)
+        yield Advance(rows[chosen], int(hi - lo), accumulate=accumulate,
+                      final_term=i == len(bounds) - 2)
         with np.errstate(over="ignore", invalid="ignore"):
-            envelope = np.fmax(envelope, cert.norm(loop.x))
+            envelope = np.fmax(envelope, cert.norm(loop.x[rows]))
     return envelope
 
 

@@ -273,7 +273,8 @@ def test_a_leaderboard_sweep_plans_and_plots(board, tmp_path, capsys):
     assert main(["sweep", str(board), "--out", str(tmp_path / "p"), "--print-plan"]) == 0
     plan = capsys.readouterr().out.splitlines()
     # runs: 2 methods x 2 starts; budget: 9 600 samples each
-    assert "runs=4  budget=38,400" in plan[0] and "runs=4  budget=38,400" in plan[1]
+    runs = "runs=1 per task, method, start and seed (4 in all)  budget=38,400"
+    assert runs in plan[0] and runs in plan[1]
     assert plan[-1].startswith("2 units, sample budget 76,800")
     out = board.parent / "ref"
     assert main(["plot", str(out)]) == 0

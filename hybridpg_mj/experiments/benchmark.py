@@ -480,5 +480,5 @@ SPEC = Experiment(
                         bounds=(0, 2**63 - 1)),
                Shortcut("--threads", "threads", "rollout threads (default: all cores)",
                         bounds=(1, MAX_THREADS))),
-    sweep=Sweepable(runs=run_count, budget=sweep_budget, samples=sweep_samples,
-                    rows=sweep_rows))
+    sweep=Sweepable(runs=run_count, per=lambda c: "per task, method, start and seed",
+                    budget=sweep_budget, samples=sweep_samples, rows=sweep_rows))

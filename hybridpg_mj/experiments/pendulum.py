@@ -426,4 +426,6 @@ SPEC = Experiment(
                Shortcut("--seeds", "seeds", "several root seeds into one result, e.g. 0-4 or "
                         "0,3,7 (replaces --seed)", bounds=(0, 2**63 - 1))),
     plant_settings=plant_settings, notices=plant_notices, recordable=True,
-    sweep=search_sweep(lambda c: 2 * c.runs * len(c.root_seeds)))
+    sweep=search_sweep(lambda c: 2 * c.runs * len(c.root_seeds),
+                       lambda c: "per method" + ("" if len(c.root_seeds) == 1
+                                                 else f" x {len(c.root_seeds)} seeds")))

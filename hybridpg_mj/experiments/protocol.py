@@ -85,6 +85,9 @@ class Sweepable:
 
     runs: Callable[[Any], int]
     """``runs(config)``: the runs one unit of ``config`` advances (every method's)."""
+    per: Callable[[Any], str]
+    """``per(config)``: what ``config.runs`` counts, as ``--print-plan`` words it
+    (``"per method"``)."""
     budget: Callable[[Any], int]
     """``budget(config)``: search samples of one unit if no run stops early."""
     samples: Callable[[Any], tuple[int, int | None]]
@@ -104,7 +107,7 @@ def method_rows(summary: Mapping) -> list[dict]:
             for e in (entry if isinstance(entry, list) else [entry])]
 
 
-def search_sweep(runs: Callable[[Any], int]) -> Sweepable:
+def search_sweep(runs: Callable[[Any], int], per: Callable[[Any], str]) -> Sweepable:
     """The :class:`Sweepable` of an experiment whose unit is ``runs(config)`` searches of
     ``M`` iterations (``result.search`` holds their samples)."""
 
@@ -116,7 +119,7 @@ def search_sweep(runs: Callable[[Any], int]) -> Sweepable:
         return (int(result.search.samples[:, -1].sum()),
                 int(result.search.eval_samples.sum()))
 
-    return Sweepable(runs=runs, budget=budget, samples=samples, rows=method_rows)
+    return Sweepable(runs=runs, per=per, budget=budget, samples=samples, rows=method_rows)
 
 
 def build_config(exp: Experiment, preset: str, layers: Sequence[Mapping]) -> Any:

@@ -450,7 +450,9 @@ SPEC = Experiment(
     config_type=SyntheticConfig, presets=CONFIG_PRESETS, run=run_synthetic,
     summarise=summary, out_name=lambda c: f"synthetic-{identifier(c.preset, 'preset')}",
     iterations=lambda c: c.search.M, shortcuts=SEARCH_SHORTCUTS, recordable=True,
-    sweep=search_sweep(lambda c: 2 * c.runs * len(c.ells)),
+    sweep=search_sweep(lambda c: 2 * c.runs * len(c.ells),
+                       lambda c: f"per method x {len(c.ells)} ell"
+                                 + ("s" if len(c.ells) != 1 else "")),
     companion=Companion(
         "--theory", "also measure the ℓ threshold against Theorem 1 on 20 fixed systems (5 "
         "when --runs < 20): theory/threshold.json", "hybridpg_mj.experiments.theory:SPEC",

@@ -192,14 +192,16 @@ def _grid(entry: Mapping, fixed: Mapping, at: str) -> dict[str, list]:
 
 
 def format_plan(plan: Plan) -> str:
-    """``--print-plan``: one line per unit (its grid point, the runs it advances, every
-    method's, and its sample budget) and the totals."""
+    """``--print-plan``: one line per unit (its grid point, its runs as its config counts
+    them, e.g. ``runs=4 per method (8 in all)``, and its sample budget) and the totals."""
     lines = []
     for u in plan.units:
         grid = " ".join(f"{k}={dumps(v)}" for k, v in u.grid.items()) or "(single point)"
         exp = experiments.load(u.kind)
-        runs = exp.sweep.runs(from_dict(exp.config_type, _fields(u.config)))
-        lines.append(f"{u.id}  {u.name:<16} {grid}  runs={runs}  budget={u.sample_budget:,}")
+        config = from_dict(exp.config_type, _fields(u.config))
+        lines.append(f"{u.id}  {u.name:<16} {grid}  runs={config.runs} "
+                     f"{exp.sweep.per(config)} ({exp.sweep.runs(config)} in all)  "
+                     f"budget={u.sample_budget:,}")
     lines.append(f"{len(plan.units)} units, sample budget {plan.sample_budget:,} "
                  f"(search samples if no run stops early), plan {plan.hash[:12]}")
     return "\n".join(lines)

@@ -211,6 +211,8 @@ class MujocoSimulator(Simulator):
     def set_rows(self, rows: np.ndarray, X: np.ndarray) -> None:
         p = self._plant
         rows = np.asarray(rows, dtype=np.int64)
+        order = np.argsort(rows)  # mujoco.batch takes sorted ids
+        rows, X = rows[order], np.asarray(X)[order]
         self._sim.reset(rows, stage=mujoco.mjtStage.mjSTAGE_NONE)
         self._qpos[np.ix_(rows, p.qpos_ids)] = X[:, : p.nq] + p.qpos_eq[p.qpos_ids]
         self._qvel[np.ix_(rows, p.qvel_ids)] = X[:, p.nq :]

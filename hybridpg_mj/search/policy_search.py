@@ -29,8 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybridpg_mj.rollout import ClosedLoop, Scheduler
 from hybridpg_mj.search import estimators, model_informed
 from hybridpg_mj.search.problem import Problem
+from hybridpg_mj.verdict import FAILED
 
 ESTIMATORS = ("one_point", "two_point", "ars", "model_cv", "model_cv_one_point")
 STEP_RULES = ("fixed", "normalized", "momentum", "adam", "natural")
@@ -190,10 +192,24 @@ def policy_search(
     config: SearchConfig,
     rngs: Sequence[np.random.Generator],
     callback: Callable[[Iteration], None] | None = None,
+    *,
+    depth: int | None = None,
 ) -> SearchResult:
     """Run Algorithm 1 from ``K0: (runs, p, n)``, one generator per run.
 
-    (About 140 lines, one function on purpose, as brax's ``train``: the loop's state is
+    **The schedule** (it changes no number: every loop's arithmetic is its own).  All runs'
+    perturbed rollouts of iteration ``m`` and the verdicts on their earlier iterates share
+    one :class:`~hybridpg_mj.rollout.ClosedLoop` batch, advanced by a
+    :class:`~hybridpg_mj.rollout.Scheduler`: iteration ``m + 1``'s rollouts start as soon as
+    ``K_m`` is known, while the verdict on ``K_m`` (100 s of simulated time, longer than the
+    rollouts) is still running.  A run is ahead of its verdicts by up to ``depth`` iterates
+    (default ``⌈verdict horizon / T⌉ + 2``; ``depth = 1``: no run starts an iteration before
+    the verdict on its gain is in).  Results are committed in iteration order: a run whose
+    verdict on ``K_m`` comes back failed stops at ``m``, exactly as if it had waited, and the
+    work it did ahead is discarded (not counted; ``rngs[i]`` of a failed run is not used
+    again).
+
+    (About 200 lines, one function on purpose, as brax's ``train``: the loop's state is
     the arrays below, and every step rule and estimator reads and writes them in place.)"""
     config.validate()
     K0 = np.asarray(K0, dtype=float)
@@ -203,7 +219,8 @@ def policy_search(
     c = config
     M, J, r = c.M, c.J, c.r
     top = c.top or J
-    ids = np.arange(runs)
+    per = c.rollouts_per_iteration
+    support = problem.x0s.shape[1]
 
     K_hist = np.empty((runs, M + 1, p, n))
     cost = np.full((runs, M + 1), np.inf)
@@ -212,6 +229,7 @@ def policy_search(
     outcome = np.full((runs, M + 1), "diverged", dtype="<U9")
     rho = np.full((runs, M + 1), np.nan)
     ratio = np.full((runs, M + 1), np.inf)
+    eval_samples = np.zeros(runs, dtype=np.int64)
     failed_at = np.full(runs, -1)
     failure = [""] * runs
     m1 = np.zeros((runs, p, n))  # momentum / Adam moments
@@ -220,37 +238,70 @@ def policy_search(
         A_mod, B_mod, Sigma0 = model_informed.problem_models(problem)
         Q, R = problem.Q, problem.R
 
-    K = K0.copy()
-    K_hist[:, 0] = K
-    verdict = problem.judge(ids, K)
-    cost[:, 0], outcome[:, 0], rho[:, 0] = verdict.cost, verdict.outcome, verdict.rho
-    ratio[:, 0] = verdict.ratio
-    eval_samples = verdict.samples.astype(np.int64)
-    for i in np.flatnonzero(verdict.failed):
-        failed_at[i], failure[i] = 0, f"K_0 {verdict.outcome[i]}"
-    active = failed_at < 0
-    _report(callback, 0, K, cost[:, 0], gnorm[:, 0], samples[:, 0], active, outcome[:, 0])
+    # the engine: run i owns rows [i·cap, (i + 1)·cap): its per rollouts, then `depth`
+    # verdict slots of `support` rows each (so row k is always system systems[k // cap])
+    if depth is None:
+        dt = problem.plant_for(problem.systems[:1]).dt
+        depth = -(-problem.verdict.steps(dt)[0] // c.T) + 2
+    if depth < 1:
+        raise ValueError(f"depth must be >= 1, got {depth}")
+    cap = per + support * depth
+    loop = ClosedLoop.empty(problem.plant_for(np.repeat(problem.systems, cap)), runs * cap,
+                            problem.Q, problem.R, threads=problem.threads,
+                            bound=problem.verdict.bound)
+    engine = Scheduler(loop)
+    free = [list(range(depth)) for _ in range(runs)]  # verdict slots not in use
+    K = K0.copy()  # each run's latest gain (ahead of what is committed)
+    ahead = np.zeros(runs, dtype=bool)  # stopped: failed, or about to be found failed
+    steps: list[dict] = [{} for _ in range(runs)]  # m -> (|g|, K_m or None, failure)
+    judged: list[dict] = [{} for _ in range(runs)]  # m -> the verdict's numbers on K_m
+    started = 0  # iterations whose rollouts have started
+    rolling = False
 
-    for m in range(1, M + 1):
-        act = np.flatnonzero(active)
+    def slot_rows(i: int, slot: int) -> np.ndarray:
+        return i * cap + per + slot * support + np.arange(support)
+
+    def submit_verdict(m: int, ids: np.ndarray, gains: np.ndarray) -> None:
+        slots = [free[i].pop() for i in ids]
+        rows = np.concatenate([slot_rows(i, k) for i, k in zip(ids, slots, strict=True)])
+
+        def done(v) -> None:
+            for k, (i, slot) in enumerate(zip(ids, slots, strict=True)):
+                free[i].append(slot)
+                judged[i][m] = (v.outcome[k], v.cost[k], v.rho[k], v.ratio[k], v.samples[k])
+                if v.failed[k]:
+                    ahead[i] = True
+
+        engine.submit(problem.judge_job(loop, rows, ids, gains.copy()), done)
+
+    def start_iteration() -> None:
+        nonlocal started, rolling
+        m = started = started + 1
+        act = np.flatnonzero(~ahead)
         # 1. directions and initial states, from each run's own generator
         U = np.stack([estimators.sphere_directions(rngs[i], J, (p, n), r, c.orthogonal)
-                      for i in act]) if len(act) else np.zeros((0, J, p, n))
+                      for i in act])
         if c.estimator in ONE_POINT:
             cand = K[act, None] + U  # (a, J, p, n)
-            x0 = np.stack([problem.sample_x0(i, rngs[i], J) for i in act]) if len(act) else None
+            x0 = np.stack([problem.sample_x0(i, rngs[i], J) for i in act])
         else:
             cand = np.concatenate([K[act, None] + U, K[act, None] - U], axis=1)  # (a, 2J, p, n)
-            x0 = (np.stack([np.tile(problem.sample_x0(i, rngs[i], J), (2, 1)) for i in act])
-                  if len(act) else None)
-        per = cand.shape[1]
-        # 2. all rollouts of all active runs in one batch
-        if len(act):
-            sampled = problem.rollouts(np.repeat(act, per), cand.reshape(-1, p, n),
-                                       x0.reshape(-1, x0.shape[-1]), c.T)
-            C_hat = sampled.truncated.reshape(len(act), per)
+            x0 = np.stack([np.tile(problem.sample_x0(i, rngs[i], J), (2, 1)) for i in act])
+        rows = (act[:, None] * cap + np.arange(per)).ravel()
+        rolling = True
+        # 2. all rollouts of all running runs in the shared batch
+        engine.submit(problem.rollouts_job(loop, rows, cand.reshape(-1, p, n),
+                                           x0.reshape(-1, x0.shape[-1]), c.T),
+                      lambda C: stepped(m, act, U, cand, x0, C.reshape(len(act), per)))
+
+    def stepped(m: int, act: np.ndarray, U: np.ndarray, cand: np.ndarray, x0: np.ndarray,
+                C_hat: np.ndarray) -> None:
+        nonlocal rolling
+        rolling = False
         # 3. estimate, step
         for a, i in enumerate(act):
+            if ahead[i]:  # found failed while its rollouts ran: nothing of it counts
+                continue
             if c.estimator == "one_point":
                 g = estimators.one_point(U[a], C_hat[a], r)
             elif c.estimator == "two_point":
@@ -268,12 +319,10 @@ def policy_search(
                                             model_C[J:], model_g, r)
                 else:
                     g = estimators.model_cv_one_point(U[a], C_hat[a], model_C, model_g, r)
-            samples[i, m] = samples[i, m - 1] + per * c.T
             gn = float(np.linalg.norm(g))
-            gnorm[i, m] = gn
             if not np.isfinite(gn):
-                failed_at[i], failure[i] = m, "a perturbed rollout diverged"
-                outcome[i, m] = "diverged"
+                steps[i][m] = (gn, None, "a perturbed rollout diverged")
+                ahead[i] = True
                 continue
             natural = None
             if c.step == "natural":
@@ -301,31 +350,61 @@ def policy_search(
                 delta = delta * (c.max_step / dn)
             with np.errstate(invalid="ignore", over="ignore"):
                 K[i] = K[i] - delta
-        for i in np.flatnonzero(~active):
-            samples[i, m] = samples[i, m - 1]
-            if failed_at[i] < m:  # failed earlier: hold the failing verdict
-                outcome[i, m], rho[i, m] = outcome[i, m - 1], rho[i, m - 1]
-        active = failed_at < 0
-        # 4. the verdict on the new gains (uncounted); a run fails when its controller does
-        act = np.flatnonzero(active)
-        if len(act):
-            finite = np.all(np.isfinite(K[act]), axis=(1, 2))
-            for i in act[~finite]:
-                failed_at[i], failure[i], outcome[i, m] = m, f"K_{m} is not finite", "diverged"
-            judged = act[finite]
-            if judged.size:
-                verdict = problem.judge(judged, K[judged])
-                cost[judged, m] = verdict.cost
-                outcome[judged, m], rho[judged, m] = verdict.outcome, verdict.rho
-                ratio[judged, m] = verdict.ratio
-                eval_samples[judged] += verdict.samples
-                for i, bad, what in zip(judged, verdict.failed, verdict.outcome, strict=True):
-                    if bad:
-                        failed_at[i], failure[i] = m, f"K_{m} {what}"
-        K_hist[:, m] = K
-        active = failed_at < 0
-        _report(callback, m, K, cost[:, m], gnorm[:, m], samples[:, m], active, outcome[:, m])
+            if not np.all(np.isfinite(K[i])):
+                steps[i][m] = (gn, K[i].copy(), f"K_{m} is not finite")
+                ahead[i] = True
+            else:
+                steps[i][m] = (gn, K[i].copy(), "")
+        # 4. the verdict on the new gains (uncounted), behind the next iterations' rollouts
+        ids = np.array([i for i in act if m in steps[i] and not steps[i][m][2]], dtype=int)
+        if ids.size:
+            submit_verdict(m, ids, K[ids])
 
+    def resolved(i: int, m: int) -> bool:
+        if m == 0:
+            return 0 in judged[i]
+        if failed_at[i] >= 0:
+            return True
+        return m in steps[i] and (bool(steps[i][m][2]) or m in judged[i])
+
+    def commit(m: int) -> None:
+        """Iteration ``m``'s numbers, in the order a run that waits for its verdicts sees."""
+        for i in range(runs):
+            if m > 0 and failed_at[i] >= 0:  # failed earlier: hold the failing verdict
+                K_hist[i, m], samples[i, m] = K_hist[i, m - 1], samples[i, m - 1]
+                outcome[i, m], rho[i, m] = outcome[i, m - 1], rho[i, m - 1]
+                continue
+            if m > 0:
+                gn, K_m, why = steps[i][m]
+                samples[i, m] = samples[i, m - 1] + per * c.T
+                gnorm[i, m] = gn
+                K_hist[i, m] = K_hist[i, m - 1] if K_m is None else K_m
+                if why:
+                    failed_at[i], failure[i], outcome[i, m] = m, why, "diverged"
+                    continue
+            else:
+                K_hist[i, 0] = K0[i]
+            what, cost[i, m], rho[i, m], ratio[i, m], spent = judged[i][m]
+            outcome[i, m] = what
+            eval_samples[i] += spent
+            if what in FAILED:
+                failed_at[i], failure[i] = m, f"K_{m} {what}"
+        _report(callback, m, K_hist[:, m], cost[:, m], gnorm[:, m], samples[:, m],
+                failed_at < 0, outcome[:, m])
+
+    submit_verdict(0, np.arange(runs), K0)
+    committed = 0
+    while committed <= M:
+        if (not rolling and started < M and not ahead.all()
+                and all(free[i] for i in np.flatnonzero(~ahead))):
+            start_iteration()
+        advanced = engine.tick()
+        before = committed
+        while committed <= M and all(resolved(i, committed) for i in range(runs)):
+            commit(committed)
+            committed += 1
+        if not advanced and committed == before:
+            raise RuntimeError(f"policy_search: iteration {committed} cannot be committed")
     return SearchResult(K=K_hist, cost=cost, outcome=outcome, rho=rho, ratio=ratio,
                         grad_norm=gnorm,
                         samples=samples, eval_samples=eval_samples, failed_at=failed_at,

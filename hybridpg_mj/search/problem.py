@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridpg_mj.plants import Plant
-from hybridpg_mj.rollout import Criterion, RolloutResult, evaluate
-from hybridpg_mj.verdict import Judgement, LocalModel, VerdictConfig, judge, worst
+from hybridpg_mj.rollout import Advance, ClosedLoop, Criterion, Job, RolloutResult, drive, evaluate
+from hybridpg_mj.verdict import Judgement, LocalModel, VerdictConfig, judge_job, worst
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,17 @@ class Problem:
             return np.repeat(support, k, axis=0)
         return support[rng.integers(len(support), size=k)]
 
+    def rollouts_job(self, loop: ClosedLoop, rows: np.ndarray, K: np.ndarray, x0: np.ndarray,
+                     T: int) -> Job:
+        """:meth:`rollouts`' sampled costs ``Ĉ`` (``RolloutResult.truncated``, ``(b,)``) as a
+        job on ``rows: (b,)`` of a shared loop; the same numbers."""
+        loop.load(rows, K, x0)
+        yield Advance(rows, T)
+        with np.errstate(over="ignore", invalid="ignore"):
+            truncated = np.where(loop.diverged[rows], np.inf, loop.cost_of(rows))
+        loop.release(rows)
+        return truncated
+
     def rollouts(self, runs: np.ndarray, K: np.ndarray, x0: np.ndarray, T: int) -> RolloutResult:
         """Rollouts of gains ``K: (b, p, n)`` of runs ``runs: (b,)`` from ``x0: (b, n)``."""
         return evaluate(self.plant_for(self.systems[runs]), K, x0, T, self.Q, self.R,
@@ -82,11 +93,22 @@ class Problem:
         """
         runs = np.asarray(runs, dtype=int)
         m, n = self.x0s.shape[1], self.x0s.shape[2]
-        rows = np.repeat(runs, m)
         x0 = self.x0s[self.systems[runs]].reshape(-1, n)
-        systems = self.systems[rows]
-        j = judge(self.plant_for(systems), self.model, systems, np.repeat(K, m, axis=0), x0,
-                  self.Q, self.R, self.verdict, threads=self.threads)
+        loop = ClosedLoop(self.plant_for(self.systems[np.repeat(runs, m)]),
+                          np.repeat(K, m, axis=0), x0, self.Q, self.R, threads=self.threads,
+                          bound=self.verdict.bound)
+        return drive(loop, self.judge_job(loop, np.arange(loop.b), runs, K, loaded=True))
+
+    def judge_job(self, loop: ClosedLoop, rows: np.ndarray, runs: np.ndarray, K: np.ndarray,
+                  *, loaded: bool = False) -> Job:
+        """:meth:`judge` as a job on ``rows`` (``len(runs) · m`` of them, ``m`` the support's
+        size) of a shared loop whose row ``rows[k]`` is system ``systems[runs[k // m]]``."""
+        runs = np.asarray(runs, dtype=int)
+        m, n = self.x0s.shape[1], self.x0s.shape[2]
+        x0 = self.x0s[self.systems[runs]].reshape(-1, n)
+        systems = self.systems[np.repeat(runs, m)]
+        j = yield from judge_job(loop, rows, self.model, systems, np.repeat(K, m, axis=0),
+                                 self.verdict, x0, loaded=loaded)
         return Judgement(outcome=worst(j.outcome.reshape(-1, m)),
                          cost=j.cost.reshape(-1, m).mean(axis=1),
                          truncated=j.truncated.reshape(-1, m).mean(axis=1),
