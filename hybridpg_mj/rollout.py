@@ -80,24 +80,30 @@ def _batch_inputs(
 
 
 def _quad_terms(W: np.ndarray):
-    """``f(x, acc)``: add the per-coordinate terms of ``xᵀ W x`` to ``acc: (b, k)``,
-    elementwise only."""
+    """``f(x, acc, where=None)``: add the per-coordinate terms of ``xᵀ W x`` to ``acc: (b, k)``
+    (only in the rows where ``where: (b, 1)`` is true), elementwise only."""
     if np.count_nonzero(W - np.diag(np.diag(W))) == 0:
         w = np.diag(W).copy()
 
-        def diagonal(x: np.ndarray, acc: np.ndarray) -> None:
+        def diagonal(x: np.ndarray, acc: np.ndarray, where: np.ndarray | None = None) -> None:
             tmp = x * x
             tmp *= w
-            acc += tmp
+            if where is None:
+                acc += tmp
+            else:
+                np.add(acc, tmp, out=acc, where=where)
 
         return diagonal
     pairs = [(i, j, W[i, j]) for j in range(W.shape[0]) for i in range(W.shape[0]) if W[i, j]]
 
-    def terms(x: np.ndarray, acc: np.ndarray) -> None:
+    def terms(x: np.ndarray, acc: np.ndarray, where: np.ndarray | None = None) -> None:
         out = np.zeros_like(x)
         for i, j, w in pairs:
             out[:, j] += x[:, i] * w * x[:, j]
-        acc += out
+        if where is None:
+            acc += out
+        else:
+            np.add(acc, out, out=acc, where=where)
 
     return terms
 
@@ -128,6 +134,8 @@ class ClosedLoop:
         self.t = np.zeros(self.b, dtype=np.int64)
         """``(b,)`` transitions simulated so far, per system."""
         self.alive = np.ones(self.b, dtype=bool)
+        self.simulated = 0
+        """Transitions simulated so far, all rows and loads together."""
         self._limits = plant.input_limits  # u is clipped to the applied input's box
         self._acc_x = np.zeros((self.b, self.n))  # Σ_t x_t ⊙ (Q x_t), summed over columns later
         self._acc_u = np.zeros((self.b, self.p))
@@ -194,33 +202,37 @@ class ClosedLoop:
         adds = chosen & np.broadcast_to(np.asarray(accumulate, dtype=bool), (b,))
         adds_last = adds & np.broadcast_to(np.asarray(final_term, dtype=bool), (b,))
         alive, sim, cols, x = self.alive, self.sim, self._cols, self.x
-        live = np.flatnonzero(alive & chosen)
-        everyone = live.size == b
-        summed, summed_last = np.flatnonzero(alive & adds), np.flatnonzero(alive & adds_last)
-        bound_min = self._bound[live].min() if live.size else np.inf
-        u = np.empty((b, p))
+        u, tmp = np.empty((b, p)), np.empty((b, p))
         X_all = np.zeros((b, steps + 1, n)) if trajectories else None
         U_all = np.zeros((b, steps + 1, p)) if trajectories else None
+
+        def rows_now():
+            """What depends on ``alive``: the stepped rows, the summed rows (``(b, 1)``
+            masks, ``None`` for all), the bound."""
+            live = np.flatnonzero(alive & chosen)
+            masks = []
+            for m in (alive & adds, alive & adds_last):
+                masks.append(None if m.all() else m[:, None] if m.any() else False)
+            return (live, live.size == b, *masks,
+                    self._bound[live].min() if live.size else np.inf)
+
+        live, everyone, summed, summed_last, bound_min = rows_now()
         with np.errstate(over="ignore", invalid="ignore"):
             for t in range(steps + 1):
                 np.multiply(cols[0], x[:, :1], out=u)
                 for j in range(1, n):
-                    u += cols[j] * x[:, j : j + 1]
+                    np.multiply(cols[j], x[:, j : j + 1], out=tmp)
+                    u += tmp
                 np.negative(u, out=u)
                 if self._limits is not None:
                     np.clip(u, self._limits[0], self._limits[1], out=u)
-                if not everyone:
-                    u[~alive] = 0.0  # a diverged system is parked at the origin with u = 0
-                add = summed if t < steps else summed_last
-                if add.size == b:
-                    self._q(x, self._acc_x)
-                    self._r(u, self._acc_u)
-                elif add.size:
-                    acc_x, acc_u = self._acc_x[add], self._acc_u[add]
-                    self._q(x[add], acc_x)
-                    self._r(u[add], acc_u)
-                    self._acc_x[add], self._acc_u[add] = acc_x, acc_u
+                where = summed if t < steps else summed_last
+                if where is not False:  # the rows that are not summed are left as they are
+                    self._q(x, self._acc_x, where)
+                    self._r(u, self._acc_u, where)
                 if trajectories:
+                    if not everyone:
+                        u[~alive] = 0.0  # a diverged system is parked at the origin, u = 0
                     X_all[:, t], U_all[:, t] = x, u
                 if t == steps:
                     break
@@ -230,17 +242,15 @@ class ClosedLoop:
                     break
                 sim.step(u, None if everyone else live)
                 self.t[live] += 1
+                self.simulated += live.size
                 x = sim.state()
-                if not np.abs(x[live] if not everyone else x).max() <= bound_min:
+                # every row at once: the rows not stepped are parked (0) or within their bound
+                if not np.abs(x).max() <= bound_min:
                     ok = np.abs(x).max(axis=1) <= self._bound  # False for NaN and a blow-up
                     sim.park(np.flatnonzero(alive & ~ok))
                     alive &= ok
                     x[~alive] = 0.0
-                    live = np.flatnonzero(alive & chosen)
-                    everyone = live.size == b
-                    summed = np.flatnonzero(alive & adds)
-                    summed_last = np.flatnonzero(alive & adds_last)
-                    bound_min = self._bound[live].min() if live.size else np.inf
+                    live, everyone, summed, summed_last, bound_min = rows_now()
         self.x = x
         return (X_all, U_all) if trajectories else None
 

@@ -100,12 +100,16 @@ def test_searching_ahead_of_the_verdicts_changes_no_number(setup, cfg):
     (checked), and every array, failure and callback is the same."""
     _, _, ref, seen_ref = _search(setup, 1, cfg)
     assert len({f.split(" ")[0] for f in ref.failure if f}) >= 2  # K_0 ..., K_3 ... or a rollout
+    counted = ref.samples[:, -1].sum() + ref.eval_samples.sum()
+    if "a perturbed rollout diverged" not in ref.failure:  # else it was cut short, counted whole
+        assert ref.simulated == counted  # waiting for every verdict: no work is discarded
     for depth in (2, None):
         _, _, res, seen = _search(setup, depth, cfg)
         for field in ("K", "cost", "outcome", "rho", "ratio", "grad_norm", "samples",
                       "eval_samples", "failed_at"):
             np.testing.assert_array_equal(getattr(res, field), getattr(ref, field), field)
         assert res.failure == ref.failure
+        assert res.simulated >= ref.simulated  # the work of runs found failed later
         assert [s.m for s in seen] == list(range(cfg.M + 1))
         for a, b in zip(seen, seen_ref, strict=True):
             np.testing.assert_array_equal(a.K, b.K)

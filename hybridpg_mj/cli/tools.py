@@ -172,9 +172,12 @@ def cmd_bench_job(args: argparse.Namespace) -> int:
     batch = 2 * args.runs * s.rollouts_per_iteration
     plant = make_plant("cartpole")
     open_loop = open_loop_rate(plant, batch, s.T, args.threads)
+    simulated = res.search.simulated
     out = {"job": "pendulum", "runs_per_method": args.runs, "iterations": args.iterations,
            "search_s": t["search_s"], "search_env_steps": search, "verdict_env_steps": judged,
            "verdict_share": judged / max(1, search + judged),
+           "simulated_env_steps": simulated,
+           "discarded_share": 1 - (search + judged) / max(1, simulated),
            "job_steps_per_s": t["search_env_steps_per_s"],
            "open_loop_steps_per_s": open_loop, "open_loop_batch": batch,
            "ratio_vs_open_loop": t["search_env_steps_per_s"] / open_loop,

@@ -4,9 +4,10 @@
 run, a frozen config, one ``numpy.random.Generator`` per run and an optional callback,
 and returns a :class:`SearchResult`.  It never prints, plots or writes files.
 
-All runs advance together: at every iteration the rollouts of every active run's
-perturbed gains form one batch for the engine.  Run ``i`` draws all its randomness from
-``rngs[i]`` alone, so its result does not depend on which other runs share the batch.
+All runs advance together in one batch for the engine: their perturbed rollouts and the
+verdicts on their iterates (see :func:`policy_search`, "the schedule").  Run ``i`` draws all
+its randomness from ``rngs[i]`` alone, so its result does not depend on which other runs
+share the batch, nor on the schedule.
 
 Sample accounting: a sample is one state transition received from the plant.  Every
 rollout the search makes counts (``T`` samples each).  The cost curve ``C(K_m)`` and the
@@ -170,6 +171,9 @@ class SearchResult:
     """``(runs,)`` first iteration at which the run failed, or -1."""
     failure: list[str]
     """``(runs,)`` reason of the failure, or ''."""
+    simulated: int = 0
+    """Transitions the engine simulated: the counted samples, the evaluations, and the work
+    of runs ahead of a verdict that failed them (discarded)."""
 
     @property
     def K_final(self) -> np.ndarray:
@@ -197,17 +201,18 @@ def policy_search(
 ) -> SearchResult:
     """Run Algorithm 1 from ``K0: (runs, p, n)``, one generator per run.
 
-    **The schedule** (it changes no number: every loop's arithmetic is its own).  All runs'
-    perturbed rollouts of iteration ``m`` and the verdicts on their earlier iterates share
-    one :class:`~hybridpg_mj.rollout.ClosedLoop` batch, advanced by a
-    :class:`~hybridpg_mj.rollout.Scheduler`: iteration ``m + 1``'s rollouts start as soon as
-    ``K_m`` is known, while the verdict on ``K_m`` (100 s of simulated time, longer than the
-    rollouts) is still running.  A run is ahead of its verdicts by up to ``depth`` iterates
-    (default ``⌈verdict horizon / T⌉ + 2``; ``depth = 1``: no run starts an iteration before
-    the verdict on its gain is in).  Results are committed in iteration order: a run whose
-    verdict on ``K_m`` comes back failed stops at ``m``, exactly as if it had waited, and the
-    work it did ahead is discarded (not counted; ``rngs[i]`` of a failed run is not used
-    again).
+    **The schedule** (it changes no number: every loop's arithmetic is its own).  Every
+    run's perturbed rollouts and the verdicts on its iterates share one
+    :class:`~hybridpg_mj.rollout.ClosedLoop` batch, advanced by a
+    :class:`~hybridpg_mj.rollout.Scheduler`: run ``i`` starts its rollouts of iteration
+    ``m + 1`` as soon as ``K_m`` is known, while the verdict on ``K_m`` (100 s of simulated
+    time or more, longer than the rollouts) is still running.  A run is ahead of its
+    verdicts by up to ``depth`` iterates (default: ``⌈verdict horizon / T⌉ + 2``; ``depth =
+    1``: it waits for the verdict on each gain) and waits only for itself.  Results are
+    committed in iteration order: a run whose verdict on ``K_m`` comes back failed stops at
+    ``m``, exactly as if it had waited, and the work it did ahead is discarded (not counted
+    in ``samples`` or ``eval_samples``, only in ``simulated``; ``rngs[i]`` of a failed run is
+    not used again).
 
     (About 200 lines, one function on purpose, as brax's ``train``: the loop's state is
     the arrays below, and every step rule and estimator reads and writes them in place.)"""
@@ -255,29 +260,32 @@ def policy_search(
     ahead = np.zeros(runs, dtype=bool)  # stopped: failed, or about to be found failed
     steps: list[dict] = [{} for _ in range(runs)]  # m -> (|g|, K_m or None, failure)
     judged: list[dict] = [{} for _ in range(runs)]  # m -> the verdict's numbers on K_m
-    started = 0  # iterations whose rollouts have started
-    rolling = False
+    started = np.zeros(runs, dtype=int)  # per run: iterations whose rollouts have started
+    rolling = np.zeros(runs, dtype=bool)  # per run: its rollouts are in the batch
 
     def slot_rows(i: int, slot: int) -> np.ndarray:
         return i * cap + per + slot * support + np.arange(support)
 
-    def submit_verdict(m: int, ids: np.ndarray, gains: np.ndarray) -> None:
+    def submit_verdict(ms: np.ndarray, ids: np.ndarray, gains: np.ndarray) -> None:
+        """The verdicts on ``K_{ms[k]}`` of runs ``ids[k]`` (``gains[k]``), one job."""
         slots = [free[i].pop() for i in ids]
         rows = np.concatenate([slot_rows(i, k) for i, k in zip(ids, slots, strict=True)])
 
         def done(v) -> None:
             for k, (i, slot) in enumerate(zip(ids, slots, strict=True)):
                 free[i].append(slot)
-                judged[i][m] = (v.outcome[k], v.cost[k], v.rho[k], v.ratio[k], v.samples[k])
+                judged[i][ms[k]] = (v.outcome[k], v.cost[k], v.rho[k], v.ratio[k],
+                                    v.samples[k])
                 if v.failed[k]:
                     ahead[i] = True
 
         engine.submit(problem.judge_job(loop, rows, ids, gains.copy()), done)
 
-    def start_iteration() -> None:
-        nonlocal started, rolling
-        m = started = started + 1
-        act = np.flatnonzero(~ahead)
+    def start_iterations(act: np.ndarray) -> None:
+        """The next iteration of runs ``act`` (each at its own ``m``): their rollouts, one
+        job."""
+        started[act] += 1
+        ms = started[act].copy()
         # 1. directions and initial states, from each run's own generator
         U = np.stack([estimators.sphere_directions(rngs[i], J, (p, n), r, c.orthogonal)
                       for i in act])
@@ -288,18 +296,18 @@ def policy_search(
             cand = np.concatenate([K[act, None] + U, K[act, None] - U], axis=1)  # (a, 2J, p, n)
             x0 = np.stack([np.tile(problem.sample_x0(i, rngs[i], J), (2, 1)) for i in act])
         rows = (act[:, None] * cap + np.arange(per)).ravel()
-        rolling = True
-        # 2. all rollouts of all running runs in the shared batch
+        rolling[act] = True
+        # 2. their rollouts, in the batch shared with every other job
         engine.submit(problem.rollouts_job(loop, rows, cand.reshape(-1, p, n),
                                            x0.reshape(-1, x0.shape[-1]), c.T),
-                      lambda C: stepped(m, act, U, cand, x0, C.reshape(len(act), per)))
+                      lambda C: stepped(ms, act, U, cand, x0, C.reshape(len(act), per)))
 
-    def stepped(m: int, act: np.ndarray, U: np.ndarray, cand: np.ndarray, x0: np.ndarray,
-                C_hat: np.ndarray) -> None:
-        nonlocal rolling
-        rolling = False
+    def stepped(ms: np.ndarray, act: np.ndarray, U: np.ndarray, cand: np.ndarray,
+                x0: np.ndarray, C_hat: np.ndarray) -> None:
+        rolling[act] = False
         # 3. estimate, step
         for a, i in enumerate(act):
+            m = int(ms[a])
             if ahead[i]:  # found failed while its rollouts ran: nothing of it counts
                 continue
             if c.estimator == "one_point":
@@ -356,9 +364,9 @@ def policy_search(
             else:
                 steps[i][m] = (gn, K[i].copy(), "")
         # 4. the verdict on the new gains (uncounted), behind the next iterations' rollouts
-        ids = np.array([i for i in act if m in steps[i] and not steps[i][m][2]], dtype=int)
-        if ids.size:
-            submit_verdict(m, ids, K[ids])
+        new = [a for a, i in enumerate(act) if ms[a] in steps[i] and not steps[i][ms[a]][2]]
+        if new:
+            submit_verdict(ms[new], act[new], K[act[new]])
 
     def resolved(i: int, m: int) -> bool:
         if m == 0:
@@ -392,12 +400,13 @@ def policy_search(
         _report(callback, m, K_hist[:, m], cost[:, m], gnorm[:, m], samples[:, m],
                 failed_at < 0, outcome[:, m])
 
-    submit_verdict(0, np.arange(runs), K0)
+    submit_verdict(np.zeros(runs, dtype=int), np.arange(runs), K0)
     committed = 0
     while committed <= M:
-        if (not rolling and started < M and not ahead.all()
-                and all(free[i] for i in np.flatnonzero(~ahead))):
-            start_iteration()
+        ready = np.flatnonzero(~ahead & ~rolling & (started < M)
+                               & np.array([bool(f) for f in free]))
+        if ready.size:
+            start_iterations(ready)
         advanced = engine.tick()
         before = committed
         while committed <= M and all(resolved(i, committed) for i in range(runs)):
@@ -408,7 +417,7 @@ def policy_search(
     return SearchResult(K=K_hist, cost=cost, outcome=outcome, rho=rho, ratio=ratio,
                         grad_norm=gnorm,
                         samples=samples, eval_samples=eval_samples, failed_at=failed_at,
-                        failure=failure)
+                        failure=failure, simulated=loop.simulated)
 
 
 def _report(callback, m, K, cost, gnorm, samples, active, outcome) -> None:
