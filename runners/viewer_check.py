@@ -5,7 +5,8 @@
 
 Serves ``RRD`` (default: the main job's ``results/pendulum-cartpole-default/recording.rrd``)
 with ``rerun --serve-web`` on the loopback (free ports), opens the web viewer in headless
-Chromium (software rasteriser, driven by Playwright), takes a screenshot every second and
+Chromium (software rasteriser, driven by Playwright), takes a screenshot every second (each one
+takes seconds in the software rasteriser; ``screenshots_s`` lists when each was done) and
 reports the first second at which the plot area is not blank: at least ``--min-colour``
 (0.2 %) of the pixels between the side panels are coloured (the curves; the viewer's own
 chrome is grey).  Exit 0 if that happened within ``--wait`` seconds, 1 if not, 2 if
@@ -95,7 +96,7 @@ def main() -> int:
                                str(args.rrd)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)  # `rerun` is a wrapper of the binary
-    first, fraction, shots = None, 0.0, 0
+    first, fraction, shots = None, 0.0, []
     try:
         wait_listening(web, server, 30.0)
         wait_listening(grpc, server, 30.0)
@@ -110,8 +111,8 @@ def main() -> int:
             page.goto(url, wait_until="commit")
             while True:
                 page.screenshot(path=str(shot))
-                shots += 1
                 elapsed = time.monotonic() - t0
+                shots.append(round(elapsed, 2))
                 fraction = colour_fraction(shot)
                 if fraction >= args.min_colour:
                     first = elapsed
@@ -131,7 +132,7 @@ def main() -> int:
     ok = first is not None and first <= args.wait
     out = {"rrd": str(args.rrd), "bytes": args.rrd.stat().st_size, "wait_s": args.wait,
            "first_data_s": None if first is None else round(first, 2),
-           "colour_fraction": round(fraction, 5), "screenshots": shots, "ok": ok}
+           "colour_fraction": round(fraction, 5), "screenshots_s": shots, "ok": ok}
     if args.json:
         print(json.dumps(out))
     else:
