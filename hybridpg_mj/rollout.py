@@ -136,6 +136,8 @@ class ClosedLoop:
         self.alive = np.ones(self.b, dtype=bool)
         self.simulated = 0
         """Transitions simulated so far, all rows and loads together."""
+        self.calls = 0
+        """Simulator steps called so far (each advances the live rows it is given)."""
         self._limits = plant.input_limits  # u is clipped to the applied input's box
         self._acc_x = np.zeros((self.b, self.n))  # Σ_t x_t ⊙ (Q x_t), summed over columns later
         self._acc_u = np.zeros((self.b, self.p))
@@ -243,6 +245,7 @@ class ClosedLoop:
                 sim.step(u, None if everyone else live)
                 self.t[live] += 1
                 self.simulated += live.size
+                self.calls += 1
                 x = sim.state()
                 # every row at once: the rows not stepped are parked (0) or within their bound
                 if not np.abs(x).max() <= bound_min:

@@ -34,6 +34,28 @@ def test_a_split_run_adds_what_one_run_adds(setup):
     np.testing.assert_array_equal(one.x, two.x)
 
 
+def test_the_loop_counts_its_simulator_calls_and_rows(setup):
+    """``calls`` and ``simulated`` equal what a counting wrapper of the simulator's ``step``
+    sees, for a subset of rows and after a row diverged (and stopped being stepped)."""
+    plant, Q, R, K, _ = setup
+    gains = K[None] * np.array([1.0, -3.0, 0.7])[:, None, None]  # -3 K_lin diverges
+    loop = ClosedLoop(plant, gains, X0, Q, R, threads=1, bound=1e2)
+    seen = {"calls": 0, "rows": 0}
+    step = loop.sim.step
+
+    def counting(U, rows=None):
+        seen["calls"] += 1
+        seen["rows"] += loop.b if rows is None else len(rows)
+        step(U, rows)
+
+    loop.sim.step = counting
+    loop.run(50, np.array([True, False, True]))
+    loop.run(400)
+    assert loop.diverged[1] and not loop.diverged[[0, 2]].any()
+    assert (loop.calls, loop.simulated) == (seen["calls"], seen["rows"])
+    assert loop.calls == 450 and loop.simulated < 2 * 50 + 3 * 400
+
+
 def test_jobs_sharing_a_reused_batch_equal_each_alone(setup):
     """Rollouts and verdicts of different lengths, in rows that earlier jobs used, give
     exactly what :func:`evaluate` and :func:`judge` give in loops of their own."""

@@ -178,6 +178,8 @@ def cmd_bench_job(args: argparse.Namespace) -> int:
            "verdict_share": judged / max(1, search + judged),
            "simulated_env_steps": simulated,
            "discarded_share": 1 - (search + judged) / max(1, simulated),
+           "simulator_calls": res.search.simulator_calls,
+           "rows_per_call": simulated / max(1, res.search.simulator_calls),
            "job_steps_per_s": t["search_env_steps_per_s"],
            "open_loop_steps_per_s": open_loop, "open_loop_batch": batch,
            "ratio_vs_open_loop": t["search_env_steps_per_s"] / open_loop,

@@ -174,6 +174,9 @@ class SearchResult:
     simulated: int = 0
     """Transitions the engine simulated: the counted samples, the evaluations, and the work
     of runs ahead of a verdict that failed them (discarded)."""
+    simulator_calls: int = 0
+    """Simulator steps the engine called for them (``simulated / simulator_calls`` rows each,
+    on average)."""
 
     @property
     def K_final(self) -> np.ndarray:
@@ -417,7 +420,8 @@ def policy_search(
     return SearchResult(K=K_hist, cost=cost, outcome=outcome, rho=rho, ratio=ratio,
                         grad_norm=gnorm,
                         samples=samples, eval_samples=eval_samples, failed_at=failed_at,
-                        failure=failure, simulated=loop.simulated)
+                        failure=failure, simulated=loop.simulated,
+                        simulator_calls=loop.calls)
 
 
 def _report(callback, m, K, cost, gnorm, samples, active, outcome) -> None:
