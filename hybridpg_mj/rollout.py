@@ -177,10 +177,10 @@ class ClosedLoop:
     @property
     def cost(self) -> np.ndarray:
         """``(b,)`` the sum of the stage costs accumulated so far."""
-        return self._acc_x.sum(axis=1) + self._acc_u.sum(axis=1)
+        return self.cost_of(slice(None))
 
-    def cost_of(self, rows: np.ndarray) -> np.ndarray:
-        """``(k,)`` :attr:`cost` of ``rows`` (the same numbers)."""
+    def cost_of(self, rows: np.ndarray | slice) -> np.ndarray:
+        """``(k,)`` :attr:`cost` of ``rows``."""
         return self._acc_x[rows].sum(axis=1) + self._acc_u[rows].sum(axis=1)
 
     @property
@@ -278,19 +278,6 @@ Job = Generator[Advance, None, Any]
 result."""
 
 
-def drive(loop: ClosedLoop, job: Job) -> Any:
-    """Run one job alone on ``loop``; return its result."""
-    try:
-        req = next(job)
-        while True:
-            rows = np.zeros(loop.b, dtype=bool)
-            rows[req.rows] = True
-            loop.run(req.steps, rows, accumulate=req.accumulate, final_term=req.final_term)
-            req = job.send(None)
-    except StopIteration as stop:
-        return stop.value
-
-
 class Scheduler:
     """Many jobs on one :class:`ClosedLoop`, advanced together.
 
@@ -345,6 +332,15 @@ class Scheduler:
         for on_done, value in done:
             on_done(value)
         return steps
+
+
+def drive(loop: ClosedLoop, job: Job) -> Any:
+    """Run one job alone on ``loop``; return its result."""
+    engine, result = Scheduler(loop), []
+    engine.submit(job, result.append)
+    while engine.busy:
+        engine.tick()
+    return result[0]
 
 
 def evaluate(
