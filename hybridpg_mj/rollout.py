@@ -197,28 +197,49 @@ class ClosedLoop:
         u_t`` before each transition are added (and those of the last state where
         ``final_term``, likewise a bool or per row).  ``run(s1, final_term=False)`` then
         ``run(s2)`` adds exactly what ``run(s1 + s2)`` adds.  Returns ``(X, U)``,
-        ``(b, steps + 1, ·)`` trajectories of all rows, when ``trajectories``.
+        ``(b, steps + 1, ·)`` trajectories (zero in the rows not advanced), when
+        ``trajectories``.
+
+        Only the chosen rows are touched: their numbers are gathered into arrays of their
+        own for the call (so a call on a few rows of a large loop costs what those rows
+        cost) and written back at its end.
         """
         b, n, p = self.b, self.n, self.p
-        chosen = np.ones(b, dtype=bool) if rows is None else np.asarray(rows, dtype=bool)
-        adds = chosen & np.broadcast_to(np.asarray(accumulate, dtype=bool), (b,))
-        adds_last = adds & np.broadcast_to(np.asarray(final_term, dtype=bool), (b,))
-        alive, sim, cols, x = self.alive, self.sim, self._cols, self.x
-        u, tmp = np.empty((b, p)), np.empty((b, p))
-        X_all = np.zeros((b, steps + 1, n)) if trajectories else None
-        U_all = np.zeros((b, steps + 1, p)) if trajectories else None
+        sel = (np.arange(b, dtype=np.int32) if rows is None
+               else np.flatnonzero(np.asarray(rows, dtype=bool)).astype(np.int32))
+        k = sel.size
+        adds = np.broadcast_to(np.asarray(accumulate, dtype=bool), (b,))[sel]
+        adds_last = adds & np.broadcast_to(np.asarray(final_term, dtype=bool), (b,))[sel]
+        # the chosen rows' own copies, written back at the end
+        alive, x, bound = self.alive[sel], self.x[sel], self._bound[sel]
+        acc_x, acc_u = self._acc_x[sel], self._acc_u[sel]
+        cols = [c[sel] for c in self._cols]
+        sim = self.sim
+        u, tmp = np.empty((k, p)), np.empty((k, p))
+        X_all = np.zeros((k, steps + 1, n)) if trajectories else None
+        U_all = np.zeros((k, steps + 1, p)) if trajectories else None
+        read = None if k == b else sel  # the rows read from the simulator (None: all)
+        stepped = 0  # steps since ``live`` last changed (``t`` and the counters, added later)
 
         def rows_now():
-            """What depends on ``alive``: the stepped rows, the summed rows (``(b, 1)``
-            masks, ``None`` for all), the bound."""
-            live = np.flatnonzero(alive & chosen)
+            """What depends on ``alive``: the stepped rows (of the loop, ``None`` for all;
+            and of ``sel``), the summed rows (``(k, 1)`` masks, ``None`` for all), the
+            bound."""
+            live = np.flatnonzero(alive)
             masks = []
             for m in (alive & adds, alive & adds_last):
                 masks.append(None if m.all() else m[:, None] if m.any() else False)
-            return (live, live.size == b, *masks,
-                    self._bound[live].min() if live.size else np.inf)
+            ids = None if live.size == b else sel[live]
+            return (ids, live, live.size == k, *masks,
+                    bound[live].min() if live.size else np.inf)
 
-        live, everyone, summed, summed_last, bound_min = rows_now()
+        def count() -> None:
+            if stepped:
+                self.t[sel[live]] += stepped
+                self.simulated += live.size * stepped
+                self.calls += stepped
+
+        ids, live, everyone, summed, summed_last, bound_min = rows_now()
         with np.errstate(over="ignore", invalid="ignore"):
             for t in range(steps + 1):
                 np.multiply(cols[0], x[:, :1], out=u)
@@ -230,8 +251,8 @@ class ClosedLoop:
                     np.clip(u, self._limits[0], self._limits[1], out=u)
                 where = summed if t < steps else summed_last
                 if where is not False:  # the rows that are not summed are left as they are
-                    self._q(x, self._acc_x, where)
-                    self._r(u, self._acc_u, where)
+                    self._q(x, acc_x, where)
+                    self._r(u, acc_u, where)
                 if trajectories:
                     if not everyone:
                         u[~alive] = 0.0  # a diverged system is parked at the origin, u = 0
@@ -242,20 +263,26 @@ class ClosedLoop:
                     if trajectories:
                         X_all[:, t + 1 :], U_all[:, t + 1 :] = x[:, None], u[:, None]
                     break
-                sim.step(u, None if everyone else live)
-                self.t[live] += 1
-                self.simulated += live.size
-                self.calls += 1
-                x = sim.state()
+                sim.step_rows(u if everyone else u[live], ids)
+                stepped += 1
+                x = sim.state_rows(read)  # parked rows read the origin
                 # every row at once: the rows not stepped are parked (0) or within their bound
                 if not np.abs(x).max() <= bound_min:
-                    ok = np.abs(x).max(axis=1) <= self._bound  # False for NaN and a blow-up
-                    sim.park(np.flatnonzero(alive & ~ok))
+                    count()
+                    stepped = 0
+                    ok = np.abs(x).max(axis=1) <= bound  # False for NaN and a blow-up
+                    sim.park(sel[alive & ~ok])
                     alive &= ok
                     x[~alive] = 0.0
-                    live, everyone, summed, summed_last, bound_min = rows_now()
-        self.x = x
-        return (X_all, U_all) if trajectories else None
+                    ids, live, everyone, summed, summed_last, bound_min = rows_now()
+        count()
+        self.alive[sel], self.x[sel] = alive, x
+        self._acc_x[sel], self._acc_u[sel] = acc_x, acc_u
+        if not trajectories:
+            return None
+        X_b, U_b = np.zeros((b, steps + 1, n)), np.zeros((b, steps + 1, p))
+        X_b[sel], U_b[sel] = X_all, U_all
+        return X_b, U_b
 
 
 # ----------------------------------------------------------------------------- jobs

@@ -35,20 +35,24 @@ def test_a_split_run_adds_what_one_run_adds(setup):
 
 
 def test_the_loop_counts_its_simulator_calls_and_rows(setup):
-    """``calls`` and ``simulated`` equal what a counting wrapper of the simulator's ``step``
-    sees, for a subset of rows and after a row diverged (and stopped being stepped)."""
+    """``calls`` and ``simulated`` equal what a counting wrapper of the simulator's
+    ``step_rows`` sees, for a subset of rows and after a row diverged (and stopped being
+    stepped); the inputs it is given are those of the stepped rows only."""
     plant, Q, R, K, _ = setup
     gains = K[None] * np.array([1.0, -3.0, 0.7])[:, None, None]  # -3 K_lin diverges
     loop = ClosedLoop(plant, gains, X0, Q, R, threads=1, bound=1e2)
     seen = {"calls": 0, "rows": 0}
-    step = loop.sim.step
+    step = loop.sim.step_rows
 
-    def counting(U, rows=None):
+    def counting(U, rows):
         seen["calls"] += 1
         seen["rows"] += loop.b if rows is None else len(rows)
+        assert len(U) == seen["rows"] - before[0]  # the inputs of the stepped rows only
+        before[0] = seen["rows"]
         step(U, rows)
 
-    loop.sim.step = counting
+    before = [0]
+    loop.sim.step_rows = counting
     loop.run(50, np.array([True, False, True]))
     loop.run(400)
     assert loop.diverged[1] and not loop.diverged[[0, 2]].any()

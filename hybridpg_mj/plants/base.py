@@ -44,6 +44,21 @@ class Simulator(abc.ABC):
         Rows not stepped keep their state; ``U`` always has all ``b`` rows.
         """
 
+    def state_rows(self, rows: np.ndarray | None) -> np.ndarray:
+        """Return a copy of the state of systems ``rows: (k,)`` (sorted; ``None``: all),
+        ``(k, n)``."""
+        return self.state() if rows is None else self.state()[rows]
+
+    def step_rows(self, U: np.ndarray, rows: np.ndarray | None) -> None:
+        """Advance systems ``rows: (k,)`` (sorted, unique; ``None``: all) one time step under
+        ``U: (k, p)``, their inputs only; as :meth:`step` with those rows of ``U``."""
+        if rows is None:
+            self.step(U)
+            return
+        full = np.zeros((self.batch, U.shape[1]))
+        full[rows] = U
+        self.step(full, rows)
+
     @abc.abstractmethod
     def park(self, rows: np.ndarray) -> None:
         """Put systems ``rows`` at the equilibrium (the rollout engine parks diverged ones,
@@ -124,6 +139,16 @@ class NumpySimulator(Simulator):
                 self._X = self._plant.transition(self._X, U)
             else:
                 self._X[rows] = self._plant.transition(self._X[rows], U[rows], rows)
+
+    def state_rows(self, rows: np.ndarray | None) -> np.ndarray:
+        return self._X.copy() if rows is None else self._X[rows]
+
+    def step_rows(self, U: np.ndarray, rows: np.ndarray | None) -> None:
+        if rows is None:
+            self.step(U)
+            return
+        with np.errstate(over="ignore", invalid="ignore"):
+            self._X[rows] = self._plant.transition(self._X[rows], U, rows)
 
     def park(self, rows: np.ndarray) -> None:
         self._X[rows] = 0.0

@@ -225,6 +225,29 @@ class MujocoSimulator(Simulator):
             x -= self._offset
         return x
 
+    def state_rows(self, rows: np.ndarray | None) -> np.ndarray:
+        if rows is None:
+            return self.state()
+        x = self._sim.state[rows[:, None], self._cols]
+        if not self._zero_offset:
+            x -= self._offset
+        return x
+
+    def step_rows(self, U: np.ndarray, rows: np.ndarray | None) -> None:
+        if rows is None:
+            self.step(U)
+            return
+        if not self._zero_ctrl:
+            U = U + self._ctrl_eq
+        if self._all_ctrl:
+            self._ctrl[rows] = U
+        else:
+            self._ctrl[np.ix_(rows, self._plant.ctrl_ids)] = U
+        try:
+            self._sim.step(rows, nstep=self._plant.frame_skip)
+        except mujoco.batch.SimulationError as err:  # those simulations kept their state
+            self._errors[err.ids] = True
+
     def step(self, U: np.ndarray, rows: np.ndarray | None = None) -> None:
         if not self._zero_ctrl:
             U = U + self._ctrl_eq
