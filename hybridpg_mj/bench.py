@@ -1,10 +1,14 @@
 """Throughput of the rollout engine against MuJoCo's own limits, measured side by side.
 
-Three rates on one model, batch and thread count, in env-steps per second:
+Four rates on one model, batch and thread count, in env-steps per second:
 
 * ``engine``: :func:`hybridpg_mj.rollout.evaluate`, closed loop (feedback in numpy
   between ``mujoco.batch`` steps);
 * ``open_loop``: ``mujoco.rollout`` with a fixed control sequence, the C limit;
+* ``step_loop``: the same fixed controls written into a ``mujoco.batch.Batch`` and stepped
+  one call per step from Python, with no feedback: the limit of any closed loop that, like
+  the engine, must read the state after every step (the engine's feedback and cost are
+  what it adds to this);
 * ``python_loop``: one ``MjData`` per system and a plain Python ``mj_step`` loop with the
   feedback computed per system — what one writes without a batch engine.
 
@@ -101,13 +105,37 @@ def open_loop_rate(plant: MujocoPlant, batch: int, steps: int, threads: int,
     return best
 
 
+def step_loop(plant: MujocoPlant, control: np.ndarray, threads: int) -> float:
+    """Seconds to step ``control: (batch, steps, nu)`` through a ``mujoco.batch.Batch``, one
+    ``Batch.step`` per time step (the batch is built and warmed first, not timed)."""
+    batch, steps = control.shape[:2]
+    sim = mujoco.batch.Batch(plant.model, nsim=batch, nthread=threads)
+    ctrl = sim.bind("ctrl")
+    sim.step(None, nstep=1)  # warms the pool
+    sim.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+    t0 = time.perf_counter()
+    for t in range(steps):
+        ctrl[...] = control[:, t]
+        sim.step(None, nstep=1)
+    return time.perf_counter() - t0
+
+
+def step_loop_rate(plant: MujocoPlant, batch: int, steps: int, threads: int,
+                   seed: int = 0, repeats: int = 3) -> float:
+    """:func:`step_loop`'s rate (env-steps/s, best of ``repeats``) on :func:`open_loop_rate`'s
+    controls."""
+    _, control, _ = _open_loop_inputs(plant, batch, steps, threads, np.random.default_rng(seed))
+    return max(batch * steps / step_loop(plant, control, threads) for _ in range(repeats))
+
+
 def run_bench(
     plant: MujocoPlant, batch: int = 512, steps: int = 1000, threads: int = 2, seed: int = 0,
     repeats: int = 3,
 ) -> dict:
-    """Measure the three rates in one run; returns the ``hybridpg bench`` JSON object.
+    """Measure the four rates in one run; returns the ``hybridpg bench`` JSON object.
 
-    The engine and the open-loop rollout are timed ``repeats`` times, interleaved, and
+    The engine, the open-loop rollout and the step loop are timed ``repeats`` times,
+    interleaved, and
     the best of each is kept (the machine is shared: the best is the least disturbed);
     the slow Python loop is timed once.
     """
@@ -119,7 +147,7 @@ def run_bench(
     m = plant.model
     initial, control, datas = _open_loop_inputs(plant, batch, steps, threads, rng)
 
-    engine = open_loop = 0.0
+    engine = open_loop = stepped = 0.0
     evaluate(plant, K, x0, 10, Q, R, threads=threads)  # builds and warms the batch
     with mj_rollout.Rollout(nthread=threads) as roll:
         roll.rollout(m, datas, initial, control[:, :10])  # warms the pool
@@ -130,6 +158,7 @@ def run_bench(
             t0 = time.perf_counter()
             roll.rollout(m, datas, initial, control)
             open_loop = max(open_loop, batch * steps / (time.perf_counter() - t0))
+            stepped = max(stepped, batch * steps / step_loop(plant, control, threads))
 
     t0 = time.perf_counter()
     python_loop_rollout(plant, K, x0, steps, Q, R)
@@ -138,7 +167,10 @@ def run_bench(
         "engine_steps_per_s": engine,
         "open_loop_steps_per_s": open_loop,
         "python_loop_steps_per_s": python_loop,
+        "step_loop_steps_per_s": stepped,
         "ratio_vs_open_loop": engine / open_loop,
+        "ratio_step_loop_vs_open_loop": stepped / open_loop,
+        "ratio_vs_step_loop": engine / stepped,
         "ratio_vs_python_loop": engine / python_loop,
         "batch": batch,
         "steps": steps,

@@ -110,9 +110,12 @@ def test_bench_contract(capsys):
     obj = json.loads(out)
     assert code == 0
     assert set(obj) == {"engine_steps_per_s", "open_loop_steps_per_s", "python_loop_steps_per_s",
-                        "ratio_vs_open_loop", "ratio_vs_python_loop", "batch", "steps", "threads"}
+                        "step_loop_steps_per_s", "ratio_vs_open_loop",
+                        "ratio_step_loop_vs_open_loop", "ratio_vs_step_loop",
+                        "ratio_vs_python_loop", "batch", "steps", "threads"}
     assert min(obj["engine_steps_per_s"], obj["open_loop_steps_per_s"],
-               obj["python_loop_steps_per_s"]) > 0
+               obj["python_loop_steps_per_s"], obj["step_loop_steps_per_s"]) > 0
+    assert obj["ratio_vs_step_loop"] == obj["engine_steps_per_s"] / obj["step_loop_steps_per_s"]
     assert (obj["batch"], obj["steps"], obj["threads"]) == (8, 20, 1)
 
 

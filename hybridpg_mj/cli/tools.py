@@ -158,7 +158,7 @@ def cmd_cost(args: argparse.Namespace) -> int:
 
 def cmd_bench_job(args: argparse.Namespace) -> int:
     """The main job's search phase against MuJoCo's open loop, side by side in one process."""
-    from hybridpg_mj.bench import open_loop_rate
+    from hybridpg_mj.bench import open_loop_rate, step_loop_rate
     from hybridpg_mj.experiments import pendulum
     from hybridpg_mj.experiments.protocol import build_config
 
@@ -172,6 +172,7 @@ def cmd_bench_job(args: argparse.Namespace) -> int:
     batch = 2 * args.runs * s.rollouts_per_iteration
     plant = make_plant("cartpole")
     open_loop = open_loop_rate(plant, batch, s.T, args.threads)
+    stepped = step_loop_rate(plant, batch, s.T, args.threads)
     simulated = res.search.simulated
     out = {"job": "pendulum", "runs_per_method": args.runs, "iterations": args.iterations,
            "search_s": t["search_s"], "search_env_steps": search, "verdict_env_steps": judged,
@@ -182,7 +183,10 @@ def cmd_bench_job(args: argparse.Namespace) -> int:
            "rows_per_call": simulated / max(1, res.search.simulator_calls),
            "job_steps_per_s": t["search_env_steps_per_s"],
            "open_loop_steps_per_s": open_loop, "open_loop_batch": batch,
+           "step_loop_steps_per_s": stepped,
            "ratio_vs_open_loop": t["search_env_steps_per_s"] / open_loop,
+           "ratio_step_loop_vs_open_loop": stepped / open_loop,
+           "ratio_vs_step_loop": t["search_env_steps_per_s"] / stepped,
            "threads": args.threads}
     _print_record(out, args.json)
     return 0
