@@ -225,13 +225,20 @@ class Certificate:
         return np.linalg.norm(np.einsum("bji,bj->bi", self.L, X), axis=1)
 
 
+def spectral_radius(model: LocalModel, systems: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``(b,)`` ``ρ(A − B K)`` of gains ``K: (b, p, n)`` of systems ``systems: (b,)``: where it is
+    not below 1 the verdict is a failure (``unstable``, or ``diverged``) before any step."""
+    K = np.asarray(K, float)
+    Acl = model.A[systems] - model.B[systems] @ K
+    return np.abs(np.linalg.eigvals(Acl)).max(axis=1)
+
+
 def certify(model: LocalModel, systems: np.ndarray, K: np.ndarray) -> Certificate:
     """Certificates of gains ``K: (b, p, n)`` of systems ``systems: (b,)``."""
     K = np.asarray(K, float)
     b, p, n = K.shape
-    A, B = model.A[systems], model.B[systems]
-    Acl = A - B @ K
-    rho = np.abs(np.linalg.eigvals(Acl)).max(axis=1)
+    Acl = model.A[systems] - model.B[systems] @ K
+    rho = spectral_radius(model, systems, K)
     stable = np.flatnonzero(rho < 1)
     L = np.zeros((b, n, n))
     level = np.zeros(b)

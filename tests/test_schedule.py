@@ -166,3 +166,17 @@ def test_the_shared_batch_search_equals_a_plain_loop(setup):
                      threads=1, criterion=Criterion(bound=problem.verdict.bound)).truncated
         g = estimators.two_point(U, C[: cfg.J], C[cfg.J:], cfg.r)
         assert float(np.linalg.norm(g)) == res.grad_norm[i, 1]
+
+
+def test_a_run_at_a_linearly_unstable_gain_does_no_work_ahead(setup):
+    """``ρ(A − B K) ≥ 1`` fails the verdict whatever the simulation shows, so such a run does
+    not roll out ahead of it: with the other runs never failing, nothing is discarded."""
+    plant, Q, R, K, model = setup
+    problem = Problem.shared(plant, Q, R, X0, 6, model, threads=1)
+    K0 = np.concatenate([np.repeat(K[None], 3, axis=0), np.zeros((3, 1, 4))])
+    cfg = SearchConfig(estimator="two_point", step="fixed", eta=1e-4, r=0.01, J=2, T=200, M=6)
+    res = policy_search(problem, K0, cfg, [np.random.default_rng(i) for i in range(6)])
+    assert res.failure[:3] == [""] * 3
+    assert all(f.startswith("K_0 ") for f in res.failure[3:])  # unstable (or diverged)
+    assert (res.rho[3:, 0] >= 1).all() and (res.samples[3:, -1] == 0).all()
+    assert res.simulated == res.samples[:, -1].sum() + res.eval_samples.sum()

@@ -33,7 +33,7 @@ import numpy as np
 from hybridpg_mj.rollout import ClosedLoop, Scheduler
 from hybridpg_mj.search import estimators, model_informed
 from hybridpg_mj.search.problem import Problem
-from hybridpg_mj.verdict import FAILED
+from hybridpg_mj.verdict import FAILED, spectral_radius
 
 ESTIMATORS = ("one_point", "two_point", "ars", "model_cv", "model_cv_one_point")
 STEP_RULES = ("fixed", "normalized", "momentum", "adam", "natural")
@@ -215,7 +215,8 @@ def policy_search(
     committed in iteration order: a run whose verdict on ``K_m`` comes back failed stops at
     ``m``, exactly as if it had waited, and the work it did ahead is discarded (not counted
     in ``samples`` or ``eval_samples``, only in ``simulated``; ``rngs[i]`` of a failed run is
-    not used again).
+    not used again).  A run whose ``K_m`` has ``ρ(A − B K_m) ≥ 1`` on the model does not go
+    ahead at all: that verdict fails whatever the simulation shows.
 
     (About 200 lines, one function on purpose, as brax's ``train``: the loop's state is
     the arrays below, and every step rule and estimator reads and writes them in place.)"""
@@ -283,6 +284,10 @@ def policy_search(
                     ahead[i] = True
 
         engine.submit(problem.judge_job(loop, rows, ids, gains.copy()), done)
+        # a gain whose linearisation is unstable fails its verdict, whatever the simulation
+        # shows: its run goes no further ahead (the verdict still runs, for its numbers)
+        doomed = ~(spectral_radius(problem.model, problem.systems[ids], gains) < 1)
+        ahead[ids[doomed]] = True
 
     def start_iterations(act: np.ndarray) -> None:
         """The next iteration of runs ``act`` (each at its own ``m``): their rollouts, one
