@@ -5,18 +5,22 @@
 
 Serves ``RRD`` (default: the main job's ``results/pendulum-cartpole-default/recording.rrd``)
 with ``rerun --serve-web`` on the loopback (free ports), opens the web viewer in headless
-Chromium (software rasteriser, driven by Playwright), takes a screenshot every second (each one
-takes seconds in the software rasteriser; ``screenshots_s`` lists when each was done) and
-reports the first second at which the plot area is not blank: at least ``--min-colour``
-(0.2 %) of the pixels between the side panels are coloured (the curves; the viewer's own
-chrome is grey).  Exit 0 if that happened within ``--wait`` seconds, 1 if not, 2 if
-Playwright or Chromium is missing.  Needs the ``viewer`` extra (``pip install -e
-'.[viewer]'``) and a Chromium (Debian: ``apt-get install chromium``).
+Chromium (software rasteriser, driven by Playwright) and watches the frames the viewer itself
+paints (Chromium's screencast: each frame as the compositor produces it, with no screenshot
+that would make the page wait for a frame).  It reports when the first frame came whose plot
+area is not blank: at least ``--min-colour`` (0.2 %) of the pixels between the side panels are
+coloured (the curves; the viewer's own chrome is grey).  ``frames_s`` lists when the frames
+it looked at came (up to 4 a second).  Exit 0 if data showed within ``--wait`` seconds, 1 if
+not, 2 if Playwright, Chromium or the recording is missing or the browser failed.  Needs the
+``viewer`` extra (``pip install -e '.[viewer]'``) and a Chromium (Debian: ``apt-get install
+chromium``).
 """
 
 from __future__ import annotations
 
 import argparse
+import base64
+import io
 import json
 import os
 import shutil
@@ -24,7 +28,6 @@ import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -37,7 +40,7 @@ CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first
 """Headless on a machine without a GPU or a network (background requests are refused)."""
 
 
-def colour_fraction(png: Path) -> float:
+def colour_fraction(png: Path | io.BytesIO) -> float:
     """Share of coloured pixels (max − min channel > 0.3) in the plot area: 10–80 % of the
     height, 16–77 % of the width (between the blueprint and the selection panels)."""
     im = mpimg.imread(png)[..., :3]
@@ -96,43 +99,54 @@ def main() -> int:
                                str(args.rrd)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)  # `rerun` is a wrapper of the binary
-    first, fraction, shots = None, 0.0, []
+    first, fraction, seen, failure = None, 0.0, [], None
     try:
         wait_listening(web, server, 30.0)
         wait_listening(grpc, server, 30.0)
         url = (f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}"
                f"%2Fproxy")
-        with tempfile.TemporaryDirectory() as tmp, sync_playwright() as pw:
+        with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=args.chromium, headless=True,
                                          args=CHROMIUM_FLAGS)
             page = browser.new_page(viewport={"width": 1400, "height": 900})
-            shot = Path(tmp) / "viewer.png"
+            cdp = page.context.new_cdp_session(page)
+            frames: list[dict] = []  # screencast frames not yet looked at
+            cdp.on("Page.screencastFrame", frames.append)
+            cdp.send("Page.startScreencast", {"format": "png"})
             t0 = time.monotonic()
             page.goto(url, wait_until="commit")
-            while True:
-                page.screenshot(path=str(shot))
-                elapsed = time.monotonic() - t0
-                shots.append(round(elapsed, 2))
-                fraction = colour_fraction(shot)
+            last = None
+            while first is None and time.monotonic() - t0 < args.wait:
+                page.wait_for_timeout(250)  # lets the frames in (a polling interval)
+                if not frames:
+                    continue
+                frame, elapsed = frames[-1], time.monotonic() - t0  # the newest is enough
+                for f in frames:  # Chromium sends the next frame once this one is acked
+                    cdp.send("Page.screencastFrameAck", {"sessionId": f["sessionId"]})
+                frames.clear()
+                last = base64.b64decode(frame["data"])
+                seen.append(round(elapsed, 2))
+                fraction = colour_fraction(io.BytesIO(last))
                 if fraction >= args.min_colour:
                     first = elapsed
-                    break
-                if elapsed >= args.wait:
-                    break
-                page.wait_for_timeout(1000)
             browser.close()
-            if args.screenshot is not None:
-                shutil.copyfile(shot, args.screenshot)
+            if args.screenshot is not None and last is not None:
+                args.screenshot.write_bytes(last)
+    except Exception as err:  # the browser or the server failed: say so in one line
+        failure = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
     finally:
         try:
             os.killpg(server.pid, signal.SIGTERM)  # the wrapper and the server it started
         except ProcessLookupError:
             pass
         server.wait(timeout=10)
+    if failure is not None:
+        print(f"viewer_check: error: {failure}", file=sys.stderr)
+        return 2
     ok = first is not None and first <= args.wait
     out = {"rrd": str(args.rrd), "bytes": args.rrd.stat().st_size, "wait_s": args.wait,
            "first_data_s": None if first is None else round(first, 2),
-           "colour_fraction": round(fraction, 5), "screenshots_s": shots, "ok": ok}
+           "colour_fraction": round(fraction, 5), "frames_s": seen, "ok": ok}
     if args.json:
         print(json.dumps(out))
     else:
