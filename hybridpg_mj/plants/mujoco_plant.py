@@ -220,45 +220,30 @@ class MujocoSimulator(Simulator):
         self._errors[rows] = False
 
     def state(self) -> np.ndarray:
-        x = np.take(self._sim.state, self._cols, axis=1)
-        if not self._zero_offset:
-            x -= self._offset
-        return x
+        return self.state_rows(None)
 
     def state_rows(self, rows: np.ndarray | None) -> np.ndarray:
-        if rows is None:
-            return self.state()
-        x = self._sim.state[rows[:, None], self._cols]
+        x = (np.take(self._sim.state, self._cols, axis=1) if rows is None
+             else self._sim.state[rows[:, None], self._cols])
         if not self._zero_offset:
             x -= self._offset
         return x
 
     def step_rows(self, U: np.ndarray, rows: np.ndarray | None) -> None:
-        if rows is None:
-            self.step(U)
-            return
         if not self._zero_ctrl:
             U = U + self._ctrl_eq
-        if self._all_ctrl:
-            self._ctrl[rows] = U
+        if rows is None:
+            at = (slice(None),) if self._all_ctrl else (slice(None), self._plant.ctrl_ids)
         else:
-            self._ctrl[np.ix_(rows, self._plant.ctrl_ids)] = U
+            at = (rows,) if self._all_ctrl else np.ix_(rows, self._plant.ctrl_ids)
+        self._ctrl[at] = U
         try:
             self._sim.step(rows, nstep=self._plant.frame_skip)
         except mujoco.batch.SimulationError as err:  # those simulations kept their state
             self._errors[err.ids] = True
 
     def step(self, U: np.ndarray, rows: np.ndarray | None = None) -> None:
-        if not self._zero_ctrl:
-            U = U + self._ctrl_eq
-        if self._all_ctrl:
-            self._ctrl[...] = U
-        else:
-            self._ctrl[:, self._plant.ctrl_ids] = U
-        try:
-            self._sim.step(rows, nstep=self._plant.frame_skip)
-        except mujoco.batch.SimulationError as err:  # those simulations kept their state
-            self._errors[err.ids] = True
+        self.step_rows(U if rows is None else np.asarray(U)[rows], rows)
 
     def park(self, rows: np.ndarray) -> None:
         p = self._plant
