@@ -119,6 +119,27 @@ def test_bench_contract(capsys):
     assert (obj["batch"], obj["steps"], obj["threads"]) == (8, 20, 1)
 
 
+def test_bench_job_contract(capsys):
+    """The reduced main job's counts add up, and each ratio is the quotient of the rates it
+    names (measured in this one run)."""
+    code, out, _ = run(capsys, "bench", "--job", "pendulum", "--runs", "1", "--iterations", "2",
+                       "--threads", "1", "--json")
+    obj = json.loads(out)
+    assert code == 0
+    rollouts = 8 * 600  # an iteration's 8 rollouts of T = 600 transitions, per run
+    assert 0 < obj["search_env_steps"] <= 2 * 2 * rollouts  # 2 runs, 2 iterations at most
+    assert obj["search_env_steps"] % rollouts == 0
+    assert obj["simulated_env_steps"] >= obj["search_env_steps"] + obj["verdict_env_steps"]
+    assert obj["discarded_share"] == 1 - ((obj["search_env_steps"] + obj["verdict_env_steps"])
+                                          / obj["simulated_env_steps"])
+    assert obj["rows_per_call"] == obj["simulated_env_steps"] / obj["simulator_calls"]
+    for ratio, (a, b) in {"ratio_vs_open_loop": ("job", "open_loop"),
+                          "ratio_vs_step_loop": ("job", "step_loop"),
+                          "ratio_step_loop_vs_open_loop": ("step_loop", "open_loop")}.items():
+        assert obj[ratio] == obj[f"{a}_steps_per_s"] / obj[f"{b}_steps_per_s"]
+    assert obj["open_loop_batch"] == 16 and obj["threads"] == 1
+
+
 def test_bad_out_paths_are_one_line_and_leave_nothing(capsys, tmp_path, monkeypatch):
     blocker = tmp_path / "file.txt"
     blocker.write_text("x")

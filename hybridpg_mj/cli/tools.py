@@ -164,15 +164,20 @@ def cmd_bench_job(args: argparse.Namespace) -> int:
 
     config = build_config(pendulum.SPEC, "default", [{"runs": args.runs, "threads": args.threads,
                                                        "search": {"M": args.iterations}}])
-    res = pendulum.run_pendulum(config)
+    s = config.search
+    batch = 2 * args.runs * s.rollouts_per_iteration
+    plant = make_plant("cartpole")
+
+    def limits() -> tuple[float, float]:
+        return (open_loop_rate(plant, batch, s.T, args.threads),
+                step_loop_rate(plant, batch, s.T, args.threads))
+
+    before = limits()  # the limits before and after the job, the best of each: a machine
+    res = pendulum.run_pendulum(config)  # that drifts cannot flatter the job's ratio
+    open_loop, stepped = (max(a, b) for a, b in zip(before, limits(), strict=True))
     t = pendulum.timing(res)
     search = int(res.search.samples[:, -1].sum())
     judged = int(res.search.eval_samples.sum())
-    s = res.config.search
-    batch = 2 * args.runs * s.rollouts_per_iteration
-    plant = make_plant("cartpole")
-    open_loop = open_loop_rate(plant, batch, s.T, args.threads)
-    stepped = step_loop_rate(plant, batch, s.T, args.threads)
     simulated = res.search.simulated
     out = {"job": "pendulum", "runs_per_method": args.runs, "iterations": args.iterations,
            "search_s": t["search_s"], "search_env_steps": search, "verdict_env_steps": judged,
