@@ -241,45 +241,49 @@ class ClosedLoop:
 
         ids, live, everyone, summed, summed_last, bound_min = rows_now()
         with np.errstate(over="ignore", invalid="ignore"):
-            for t in range(steps + 1):
-                np.multiply(cols[0], x[:, :1], out=u)
-                for j in range(1, n):
-                    np.multiply(cols[j], x[:, j : j + 1], out=tmp)
-                    u += tmp
-                np.negative(u, out=u)
-                if self._limits is not None:
-                    np.clip(u, self._limits[0], self._limits[1], out=u)
-                where = summed if t < steps else summed_last
-                if where is not False:  # the rows that are not summed are left as they are
-                    self._q(x, acc_x, where)
-                    self._r(u, acc_u, where)
-                if trajectories:
-                    if not everyone:
-                        u[~alive] = 0.0  # a diverged system is parked at the origin, u = 0
-                    X_all[:, t], U_all[:, t] = x, u
-                if t == steps:
-                    break
-                if live.size == 0:  # nothing left to simulate
+            try:
+                for t in range(steps + 1):
+                    np.multiply(cols[0], x[:, :1], out=u)
+                    for j in range(1, n):
+                        np.multiply(cols[j], x[:, j : j + 1], out=tmp)
+                        u += tmp
+                    np.negative(u, out=u)
+                    if self._limits is not None:
+                        np.clip(u, self._limits[0], self._limits[1], out=u)
+                    where = summed if t < steps else summed_last
+                    if where is not False:  # the rows that are not summed are left as they are
+                        self._q(x, acc_x, where)
+                        self._r(u, acc_u, where)
                     if trajectories:
-                        X_all[:, t + 1 :], U_all[:, t + 1 :] = x[:, None], u[:, None]
-                    break
-                sim.step_rows(u if everyone else u[live], ids)
-                stepped += 1
-                x = sim.state_rows(read)  # parked rows read the origin
-                # every row at once: the rows not stepped are parked (0) or within their bound
-                if not np.abs(x).max() <= bound_min:
-                    count()
-                    stepped = 0
-                    ok = np.abs(x).max(axis=1) <= bound  # False for NaN and a blow-up
-                    sim.park(sel[alive & ~ok])
-                    alive &= ok
-                    x[~alive] = 0.0
-                    ids, live, everyone, summed, summed_last, bound_min = rows_now()
-        count()
-        self.alive[sel], self.x[sel] = alive, x
-        self._acc_x[sel], self._acc_u[sel] = acc_x, acc_u
+                        if not everyone:
+                            u[~alive] = 0.0  # a diverged system is parked at the origin, u = 0
+                        X_all[:, t], U_all[:, t] = x, u
+                    if t == steps:
+                        break
+                    if live.size == 0:  # nothing left to simulate
+                        if trajectories:
+                            X_all[:, t + 1 :], U_all[:, t + 1 :] = x[:, None], u[:, None]
+                        break
+                    sim.step_rows(u if everyone else u[live], ids)
+                    stepped += 1
+                    x = sim.state_rows(read)  # parked rows read the origin
+                    # every row at once: the rows not stepped are parked (0) or within their bound
+                    if not np.abs(x).max() <= bound_min:
+                        count()
+                        stepped = 0
+                        ok = np.abs(x).max(axis=1) <= bound  # False for NaN and a blow-up
+                        sim.park(sel[alive & ~ok])
+                        alive &= ok
+                        x[~alive] = 0.0
+                        ids, live, everyone, summed, summed_last, bound_min = rows_now()
+            finally:  # what was simulated is kept, also when a step raised
+                count()
+                self.alive[sel], self.x[sel] = alive, x
+                self._acc_x[sel], self._acc_u[sel] = acc_x, acc_u
         if not trajectories:
             return None
+        if k == b:
+            return X_all, U_all
         X_b, U_b = np.zeros((b, steps + 1, n)), np.zeros((b, steps + 1, p))
         X_b[sel], U_b[sel] = X_all, U_all
         return X_b, U_b

@@ -9,11 +9,11 @@ Chromium (software rasteriser, driven by Playwright) and watches the frames the 
 paints (Chromium's screencast: each frame as the compositor produces it, with no screenshot
 that would make the page wait for a frame).  It reports when the first frame came whose plot
 area is not blank: at least ``--min-colour`` (0.2 %) of the pixels between the side panels are
-coloured (the curves; the viewer's own chrome is grey).  ``frames_s`` lists when the frames
-it looked at came (up to 4 a second).  Exit 0 if data showed within ``--wait`` seconds, 1 if
-not, 2 if Playwright, Chromium or the recording is missing or the browser failed.  Needs the
-``viewer`` extra (``pip install -e '.[viewer]'``) and a Chromium (Debian: ``apt-get install
-chromium``).
+coloured (the curves; the viewer's own chrome is grey), timed by the frame's own timestamp.
+``frames_s`` lists when the frames it looked at were painted (up to 4 a second).  Exit 0 if
+data showed within ``--wait`` seconds, 1 if not, 2 if Playwright, Chromium or the recording is
+missing or the browser failed.  Needs the ``viewer`` extra (``pip install -e '.[viewer]'``)
+and a Chromium (Debian: ``apt-get install chromium``).
 """
 
 from __future__ import annotations
@@ -113,14 +113,15 @@ def main() -> int:
             frames: list[dict] = []  # screencast frames not yet looked at
             cdp.on("Page.screencastFrame", frames.append)
             cdp.send("Page.startScreencast", {"format": "png"})
-            t0 = time.monotonic()
+            t0, t0_wall = time.monotonic(), time.time()
             page.goto(url, wait_until="commit")
             last = None
             while first is None and time.monotonic() - t0 < args.wait:
                 page.wait_for_timeout(250)  # lets the frames in (a polling interval)
                 if not frames:
                     continue
-                frame, elapsed = frames[-1], time.monotonic() - t0  # the newest is enough
+                frame = frames[-1]  # the newest is enough; when it was painted (s after t0):
+                elapsed = frame.get("metadata", {}).get("timestamp", time.time()) - t0_wall
                 for f in frames:  # Chromium sends the next frame once this one is acked
                     cdp.send("Page.screencastFrameAck", {"sessionId": f["sessionId"]})
                 frames.clear()
