@@ -218,7 +218,7 @@ class ClosedLoop:
         u, tmp = np.empty((k, p)), np.empty((k, p))
         X_all = np.zeros((k, steps + 1, n)) if trajectories else None
         U_all = np.zeros((k, steps + 1, p)) if trajectories else None
-        read = None if k == b else sel  # the rows read from the simulator (None: all)
+        read = sim.reader(None if k == b else sel)  # their states, after each step
         stepped = 0  # steps since ``live`` last changed (``t`` and the counters, added later)
 
         def rows_now():
@@ -266,7 +266,7 @@ class ClosedLoop:
                         break
                     sim.step_rows(u if everyone else u[live], ids)
                     stepped += 1
-                    x = sim.state_rows(read)  # parked rows read the origin
+                    x = read()  # parked rows read the origin
                     # every row at once: the rows not stepped are parked (0) or within their bound
                     if not np.abs(x).max() <= bound_min:
                         count()

@@ -13,6 +13,7 @@ holds the state of ``b`` systems and advances them in place (for MuJoCo, inside
 from __future__ import annotations
 
 import abc
+from collections.abc import Callable
 
 import numpy as np
 
@@ -48,6 +49,11 @@ class Simulator(abc.ABC):
         """Return a copy of the state of systems ``rows: (k,)`` (sorted; ``None``: all),
         ``(k, n)``."""
         return self.state() if rows is None else self.state()[rows]
+
+    def reader(self, rows: np.ndarray | None) -> Callable[[], np.ndarray]:
+        """A function that returns :meth:`state_rows` of ``rows`` (for a loop that reads the
+        same rows after every step; ``rows`` must not change while it is used)."""
+        return lambda: self.state_rows(rows)
 
     def step_rows(self, U: np.ndarray, rows: np.ndarray | None) -> None:
         """Advance systems ``rows: (k,)`` (sorted, unique; ``None``: all) one time step under

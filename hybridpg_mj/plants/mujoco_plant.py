@@ -33,7 +33,7 @@ from __future__ import annotations
 import contextlib
 import importlib.resources
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import mujoco
@@ -195,6 +195,7 @@ class MujocoSimulator(Simulator):
         self._zero_ctrl = not self._ctrl_eq.any()
         self._warnings0 = np.zeros(batch, dtype=np.int64)
         self._errors = np.zeros(batch, dtype=bool)
+        self._read_all: Callable[[], np.ndarray] | None = None  # reader(None), kept
 
     def _warning_count(self) -> np.ndarray:
         return self._sim.warning[:, :, 1].sum(axis=1)
@@ -220,14 +221,32 @@ class MujocoSimulator(Simulator):
         self._errors[rows] = False
 
     def state(self) -> np.ndarray:
-        return self.state_rows(None)
+        return self.reader(None)()
 
     def state_rows(self, rows: np.ndarray | None) -> np.ndarray:
-        x = (np.take(self._sim.state, self._cols, axis=1) if rows is None
-             else self._sim.state[rows[:, None], self._cols])
-        if not self._zero_offset:
-            x -= self._offset
-        return x
+        return self.reader(rows)()
+
+    def reader(self, rows: np.ndarray | None) -> Callable[[], np.ndarray]:
+        # one take() from the flat state by precomputed (k, n) indices: a fifth of the cost of
+        # indexing rows and columns anew at every step
+        if rows is None and self._read_all is not None:
+            return self._read_all
+        state = self._sim.state
+        flat = state.view()
+        flat.shape = (-1,)  # a view of the batch's state, never a copy (that would raise)
+        ids = np.arange(self.batch) if rows is None else np.asarray(rows)
+        index = ids.astype(np.int64)[:, None] * state.shape[1] + self._cols
+        offset = None if self._zero_offset else self._offset
+
+        def read() -> np.ndarray:
+            x = np.take(flat, index)
+            if offset is not None:
+                x -= offset
+            return x
+
+        if rows is None:
+            self._read_all = read
+        return read
 
     def step_rows(self, U: np.ndarray, rows: np.ndarray | None) -> None:
         if not self._zero_ctrl:
