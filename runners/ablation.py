@@ -30,19 +30,25 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeAlias
 
-import numpy as np
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    import numpy as np
 
-from hybridpg_mj.experiments import pendulum as pend
-from hybridpg_mj.experiments import synthetic as syn
-from hybridpg_mj.experiments.common import METHODS, quantile
-from hybridpg_mj.jsonio import write_json
-from hybridpg_mj.search import SearchConfig
+    from hybridpg_mj.experiments import pendulum as pend
+    from hybridpg_mj.experiments import synthetic as syn
+    from hybridpg_mj.experiments.common import METHODS, quantile
+    from hybridpg_mj.jsonio import write_json
+    from hybridpg_mj.search import SearchConfig
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 ELLS = (0.02, 0.05, 0.08)
 QUICK = {"pendulum_runs": 2, "synthetic_runs": 3, "pendulum_M": 3, "synthetic_M": 10}
 
-Presets = dict[str, Callable[[], SearchConfig]]
+Presets: TypeAlias = "dict[str, Callable[[], SearchConfig]]"  # quoted: --help needs no project
 
 
 def variants(presets: Presets) -> dict[str, SearchConfig]:
@@ -160,6 +166,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--pendulum-runs", type=int, default=10)
     parser.add_argument("--synthetic-runs", type=int, default=20)
     args = parser.parse_args(argv)
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     p_runs, s_runs, p_M, s_M = args.pendulum_runs, args.synthetic_runs, None, None
     if args.quick:
         p_runs, s_runs = QUICK["pendulum_runs"], QUICK["synthetic_runs"]

@@ -51,17 +51,27 @@ import sys
 import time
 from pathlib import Path
 
-import mujoco
-import numpy as np
-import scipy.linalg
-from mujoco import rollout as mj_rollout
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    import mujoco
+    import numpy as np
+    import scipy.linalg
+    from mujoco import rollout as mj_rollout
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "cartpole.xml"
 JOINTS = ("slider", "hinge")
 ACTUATORS = ("force",)
-X0 = np.array([0.8, 0.8, 0.2, 0.2])
-Q, R = np.eye(4), np.eye(1)
+if MISSING is None:  # the constants that need numpy and mujoco
+    X0 = np.array([0.8, 0.8, 0.2, 0.2])
+    Q, R = np.eye(4), np.eye(1)
+    FAULTS = tuple(int(getattr(mujoco.mjtWarning, f"mjWARN_BAD{w}"))
+                   for w in ("QPOS", "QVEL", "QACC", "CTRL"))
+    """The warnings of a simulation that MuJoCo reset (bad qpos, qvel, qacc, ctrl)."""
+    FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 BOX = ((-15.0, 0.0), (0.0, 15.0), (-15.0, 0.0), (0.0, 15.0))
 """The paper's model-free box of the cart-pole (Section 4.2)."""
 COST_S = 100.0
@@ -152,9 +162,6 @@ def dlqr(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 class MjStepEngine:
     """One ``MjData`` per gain, ``mujoco.mj_step`` in a Python loop."""
 
-    FAULTS = tuple(int(getattr(mujoco.mjtWarning, f"mjWARN_BAD{w}"))
-                   for w in ("QPOS", "QVEL", "QACC", "CTRL"))
-
     def __init__(self, plant: CartPole, b: int, threads: int = 1):
         self.plant, self.m = plant, plant.model
         self.datas = [mujoco.MjData(self.m) for _ in range(b)]
@@ -172,11 +179,11 @@ class MjStepEngine:
         for k, i in enumerate(rows):
             d = self.datas[i]
             t_next = d.time + m.opt.timestep
-            before = sum(d.warning[w].number for w in self.FAULTS)
+            before = sum(d.warning[w].number for w in FAULTS)
             d.ctrl[:] = ctrl[k]
             mujoco.mj_step(m, d)
             # a reset (bad qpos/qvel/qacc) restarts the clock and counts a warning
-            bad[k] = d.time != t_next or sum(d.warning[w].number for w in self.FAULTS) > before
+            bad[k] = d.time != t_next or sum(d.warning[w].number for w in FAULTS) > before
         return bad
 
     def state(self, rows: np.ndarray) -> np.ndarray:
@@ -192,11 +199,9 @@ class MjStepEngine:
 class RolloutEngine:
     """``mujoco.rollout`` of one step on the whole batch, its full physics state fed back."""
 
-    SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
     def __init__(self, plant: CartPole, b: int, threads: int = 2):
         self.plant, self.m = plant, plant.model
-        self.ns = mujoco.mj_stateSize(self.m, self.SPEC)
+        self.ns = mujoco.mj_stateSize(self.m, FULLPHYSICS)
         self.i_qpos = mujoco.mj_stateSize(self.m, mujoco.mjtState.mjSTATE_TIME)
         self.i_qvel = self.i_qpos + self.m.nq
         self.S = np.zeros((b, self.ns))
@@ -210,7 +215,7 @@ class RolloutEngine:
             mujoco.mj_resetData(self.m, d)
             d.qpos[pl.qpos_ids] = pl.qpos_eq[pl.qpos_ids] + x[: pl.n // 2]
             d.qvel[pl.qvel_ids] = x[pl.n // 2 :]
-            mujoco.mj_getState(self.m, d, self.S[i], self.SPEC)
+            mujoco.mj_getState(self.m, d, self.S[i], FULLPHYSICS)
 
     def step(self, ctrl: np.ndarray, rows: np.ndarray) -> np.ndarray:
         S0 = self.S[rows]
@@ -374,7 +379,10 @@ def classify(plant: CartPole, K: np.ndarray, rho: np.ndarray, norms: np.ndarray,
 
 def reference(plant: CartPole, K: np.ndarray, rho: np.ndarray, rho_hang: np.ndarray,
               horizon_s: float, long_s: float, engine: str, threads: int, *,
-              x0: np.ndarray = X0, u_order: str = "einsum", quiet: bool = False) -> dict:
+              x0: np.ndarray | None = None, u_order: str = "einsum",
+              quiet: bool = False) -> dict:
+    """``x0`` defaults to :data:`X0`."""
+    x0 = X0 if x0 is None else x0
     say = (lambda msg: None) if quiet else log
     per_s = round(1.0 / plant.dt)
     loop = Loop(plant, engine, K, x0, threads=threads, u_order=u_order)
@@ -489,6 +497,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="JSON lines: each disagreement, then a summary")
     ap.add_argument("--quick", action="store_true", help="100 gains, 200 s, long 2000 s")
     args = ap.parse_args(argv)
+    if MISSING is not None:
+        ap.exit(2, f"{ap.prog}: error: {MISSING}; see the README's set-up\n")
     if args.quick:
         args.gains, args.horizon_s, args.long_s = 100, 200.0, 2000.0
     engine = args.engine or ("mjstep" if args.quick else "rollout")

@@ -15,12 +15,17 @@ import argparse
 import statistics
 import time
 
-import gymnasium as gym
-import numpy as np
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    import gymnasium as gym
+    import numpy as np
 
-import hybridpg_mj.envs as envs
-from hybridpg_mj.control import linearize, lqr
-from hybridpg_mj.rollout import ClosedLoop
+    import hybridpg_mj.envs as envs
+    from hybridpg_mj.control import linearize, lqr
+    from hybridpg_mj.rollout import ClosedLoop
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 
 def drive(env, gains: np.ndarray, steps: int) -> float:
@@ -39,6 +44,8 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=None, help="simulator threads")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats")
     args = parser.parse_args()
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     spec = envs.TaskSpec.of(args.card)
     A, B = linearize(spec.plant)
     K = lqr(A, B, spec.Q, spec.R).K

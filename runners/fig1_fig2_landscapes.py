@@ -10,7 +10,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hybridpg_mj.cli import main as hybridpg
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    from hybridpg_mj.cli import main as hybridpg
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -20,6 +25,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--force", action="store_true")
     parser.add_argument("--rerun", action="store_true")
     args = parser.parse_args(argv)
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     flags = [f for f, on in (("--quick", args.quick), ("--force", args.force),
                              ("--rerun", args.rerun)) if on]
     for example in (1, 2):

@@ -12,7 +12,12 @@ from __future__ import annotations
 
 import argparse
 
-from hybridpg_mj.cli import main as hybridpg
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    from hybridpg_mj.cli import main as hybridpg
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 QUICK_RUNS, QUICK_ITERATIONS = 5, 60
 
@@ -22,6 +27,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true",
                         help=f"{QUICK_RUNS} systems per ℓ, {QUICK_ITERATIONS} iterations")
     args, rest = parser.parse_known_args(argv)
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     quick = ["--runs", str(QUICK_RUNS), "--iterations", str(QUICK_ITERATIONS)] if args.quick \
         else []
     return hybridpg(["synthetic", *quick, *rest])

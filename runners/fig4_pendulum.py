@@ -11,13 +11,20 @@ from __future__ import annotations
 
 import argparse
 
-from hybridpg_mj.cli import main as hybridpg
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    from hybridpg_mj.cli import main as hybridpg
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 runs, 10 iterations")
     args, rest = parser.parse_known_args(argv)
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     quick = ["--runs", "3", "--iterations", "10"] if args.quick else []
     return hybridpg(["pendulum", *quick, *rest])
 

@@ -39,15 +39,20 @@ import math
 import time
 from dataclasses import dataclass
 
-import mujoco
-import numpy as np
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    import mujoco
+    import numpy as np
 
-from hybridpg_mj.control import linearize, lqr
-from hybridpg_mj.plants.mujoco_plant import MujocoPlant
-from hybridpg_mj.plants.tasks import TASKS
-from hybridpg_mj.rollout import evaluate
-from hybridpg_mj.search.problem import Problem
-from hybridpg_mj.verdict import VerdictConfig, plant_local_model
+    from hybridpg_mj.control import linearize, lqr
+    from hybridpg_mj.plants.mujoco_plant import MujocoPlant
+    from hybridpg_mj.plants.tasks import TASKS
+    from hybridpg_mj.rollout import evaluate
+    from hybridpg_mj.search.problem import Problem
+    from hybridpg_mj.verdict import VerdictConfig, plant_local_model
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 RK4_PLANTS = ("dmc-cartpole", "dmc-cartpole-wall", "gym-inverted-pendulum",
               "gym-inverted-double-pendulum")
@@ -298,6 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eps", type=float, default=1e-6, help="finite-difference step")
     parser.add_argument("--json", action="store_true", help="print a JSON object instead")
     args = parser.parse_args(argv)
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     if args.refine < 1:
         parser.error("--refine must be >= 1")
     t0 = time.perf_counter()

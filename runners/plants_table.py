@@ -20,10 +20,15 @@ import sys
 import time
 from pathlib import Path
 
-from hybridpg_mj.cli import main as cli_main
-from hybridpg_mj.errors import InputError
-from hybridpg_mj.jsonio import dumps, write_json
-from hybridpg_mj.plants import TASKS
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    from hybridpg_mj.cli import main as cli_main
+    from hybridpg_mj.errors import InputError
+    from hybridpg_mj.jsonio import dumps, write_json
+    from hybridpg_mj.plants import TASKS
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 
 def run_plant(name: str, out: Path, args: argparse.Namespace) -> dict:
@@ -81,11 +86,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--preset", default="default")
-    p.add_argument("--plants", nargs="+", default=list(TASKS), choices=list(TASKS))
+    cards = list(TASKS) if MISSING is None else None  # (--help without the project: no list)
+    p.add_argument("--plants", nargs="+", default=cards, choices=cards)
     p.add_argument("--quick", action="store_true", help="2 runs of 3 iterations per plant")
     p.add_argument("--force", action="store_true",
                    help="replace OUT/plants.json and OUT/plants.md if they exist")
     args = p.parse_args(argv)
+    if MISSING is not None:
+        p.exit(2, f"{p.prog}: error: {MISSING}; see the README's set-up\n")
     if (args.out / "plants.json").exists() and not args.force:
         print(f"plants_table: {args.out} has results (use --force)", file=sys.stderr)
         return 2

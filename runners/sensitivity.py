@@ -14,7 +14,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hybridpg_mj.cli import main as hybridpg
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    from hybridpg_mj.cli import main as hybridpg
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 SWEEP = Path(__file__).resolve().with_name("sensitivity.toml")
 
@@ -27,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweep", type=Path, default=SWEEP, help="the sweep file")
     parser.add_argument("--plan", action="store_true", help="print the units and exit")
     args, rest = parser.parse_known_args(argv)
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     if args.plan:
         return hybridpg(["sweep", str(args.sweep), "--print-plan"])
     status = hybridpg(["sweep", str(args.sweep), "--out", str(args.out), "--resume", *rest])

@@ -21,12 +21,17 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    import numpy as np
 
-from hybridpg_mj import experiments, report
-from hybridpg_mj.experiments.protocol import build_config
-from hybridpg_mj.interrupts import Terminated, sigterm_raises
-from hybridpg_mj.jobs.run import run_experiment
+    from hybridpg_mj import experiments, report
+    from hybridpg_mj.experiments.protocol import build_config
+    from hybridpg_mj.interrupts import Terminated, sigterm_raises
+    from hybridpg_mj.jobs.run import run_experiment
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 TINY = {"landscape": {"quick": True, "example": 1},
         "pendulum": {"plant": "cartpole-analytic", "runs": 2, "search": {"M": 2},
@@ -38,6 +43,8 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=200, help="signalled writes")
     parser.add_argument("--experiment", choices=sorted(TINY), default="landscape")
     args = parser.parse_args()
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     # a shell starts background jobs with SIGINT ignored: the trials need Python's handler
     signal.signal(signal.SIGINT, signal.default_int_handler)
     exp = experiments.load(args.experiment)

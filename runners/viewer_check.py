@@ -31,7 +31,12 @@ import sys
 import time
 from pathlib import Path
 
-import matplotlib.image as mpimg
+try:  # the project and its dependencies (the README's set-up); --help needs neither
+    import matplotlib.image as mpimg
+except ImportError as err:
+    MISSING: ImportError | None = err
+else:
+    MISSING = None
 
 DEFAULT_RRD = Path("results/pendulum-cartpole-default/recording.rrd")
 CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -79,6 +84,8 @@ def main() -> int:
                         help="keep the last screenshot here (PNG)")
     parser.add_argument("--json", action="store_true", help="one line of JSON")
     args = parser.parse_args()
+    if MISSING is not None:
+        parser.exit(2, f"{parser.prog}: error: {MISSING}; see the README's set-up\n")
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:

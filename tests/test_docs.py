@@ -25,6 +25,20 @@ def test_every_runner_starts(runner):
     assert proc.stdout.startswith("usage:") and proc.stderr == ""
 
 
+@pytest.mark.parametrize("runner", RUNNERS, ids=[r.name for r in RUNNERS])
+def test_every_runner_needs_nothing_for_help_and_says_what_is_missing(runner):
+    """Under a Python without site-packages (``-S -I``: no numpy, no project) ``--help``
+    still works, and a run is one line naming the missing module, exit 2."""
+    bare = [sys.executable, "-S", "-I", str(runner)]
+    proc = subprocess.run([*bare, "--help"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.startswith("usage:"), proc.stderr
+    if "except ImportError as err:" not in runner.read_text():  # needs only the stdlib
+        return
+    proc = subprocess.run(bare, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "No module named" in proc.stderr
+
+
 def command_lines(text: str) -> list[str]:
     """The ``hybridpg ...`` commands of the ``bash`` blocks of a Markdown text (with line
     continuations joined; a prefix such as ``.venv/bin/`` or ``cd X &&`` dropped)."""
