@@ -135,9 +135,8 @@ def run_bench(
     """Measure the four rates in one run; returns the ``hybridpg bench`` JSON object.
 
     The engine, the open-loop rollout and the step loop are timed ``repeats`` times,
-    interleaved, and
-    the best of each is kept (the machine is shared: the best is the least disturbed);
-    the slow Python loop is timed once.
+    interleaved, and the best of each is kept (the machine is shared: the best is the least
+    disturbed); the slow Python loop is timed once.
     """
     rng = np.random.default_rng(seed)
     K = _stable_gains(plant, batch, rng)

@@ -228,8 +228,11 @@ class Certificate:
 def spectral_radius(model: LocalModel, systems: np.ndarray, K: np.ndarray) -> np.ndarray:
     """``(b,)`` ``ρ(A − B K)`` of gains ``K: (b, p, n)`` of systems ``systems: (b,)``: where it is
     not below 1 the verdict is a failure (``unstable``, or ``diverged``) before any step."""
-    K = np.asarray(K, float)
-    Acl = model.A[systems] - model.B[systems] @ K
+    return _radius(model.A[systems] - model.B[systems] @ np.asarray(K, float))
+
+
+def _radius(Acl: np.ndarray) -> np.ndarray:
+    """``(b,)`` spectral radii of ``Acl: (b, n, n)``."""
     return np.abs(np.linalg.eigvals(Acl)).max(axis=1)
 
 
@@ -238,7 +241,7 @@ def certify(model: LocalModel, systems: np.ndarray, K: np.ndarray) -> Certificat
     K = np.asarray(K, float)
     b, p, n = K.shape
     Acl = model.A[systems] - model.B[systems] @ K
-    rho = spectral_radius(model, systems, K)
+    rho = _radius(Acl)
     stable = np.flatnonzero(rho < 1)
     L = np.zeros((b, n, n))
     level = np.zeros(b)
