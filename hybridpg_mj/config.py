@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import stat
 import typing
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -36,7 +38,7 @@ def _check_keys(cls: type, data: Mapping, prefix: str = "") -> None:
     if not isinstance(data, Mapping):
         raise InputError(f"{prefix.rstrip('.') or 'config'} must be a table/object, "
                          f"got {data!r}")
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key, value in data.items():
         if key not in fields:
@@ -47,22 +49,79 @@ def _check_keys(cls: type, data: Mapping, prefix: str = "") -> None:
             _check_keys(sub, value, f"{prefix}{key}.")
 
 
+_HINTS: dict[type, dict] = {}
+
+
+def _hints(cls: type) -> dict:
+    """``typing.get_type_hints(cls)``, resolved once per class (a sweep plans thousands)."""
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls]
+
+
 def from_dict(cls: type[C], data: Mapping, base: C | None = None) -> C:
     """Build ``cls`` from ``data`` (missing keys from ``base`` or the defaults), strictly typed.
 
     Nested tables are merged field by field into ``base``'s nested configs.
     """
     _check_keys(cls, data)
+    check_values(data)
     merged = _merge(to_dict(base) if base is not None else {}, data)
-    from pydantic import TypeAdapter, ValidationError
+    from pydantic import ValidationError
 
     try:
-        return TypeAdapter(cls).validate_json(json.dumps(merged), strict=True)
+        return _adapter(cls).validate_json(json.dumps(merged), strict=True)
     except ValidationError as err:
         e = err.errors()[0]
         key = ".".join(str(p) for p in e["loc"])
-        raise InputError(f"config key {key}: {e['msg'].lower()} (got {e.get('input')!r})"
-                         ) from None
+        raise InputError(f"config key {key}: {e['msg'].lower()} (got "
+                         f"{short_repr(e.get('input'))})") from None
+
+
+_ADAPTERS: dict[type, Any] = {}
+
+
+def _adapter(cls: type):
+    """pydantic's ``TypeAdapter`` of ``cls``, built once (building one costs ~10 ms)."""
+    if cls not in _ADAPTERS:
+        from pydantic import TypeAdapter
+
+        _ADAPTERS[cls] = TypeAdapter(cls)
+    return _ADAPTERS[cls]
+
+
+MAX_DEPTH = 16
+"""The deepest nesting of tables and lists any setting takes (configs are at most 4 deep)."""
+MAX_INT = 2**63 - 1
+"""The largest integer any setting takes (seeds: 0..2⁶³−1)."""
+
+
+def check_values(data: Any, key: str = "") -> None:
+    """:class:`InputError` for a value no setting takes, before any type check: nesting
+    deeper than :data:`MAX_DEPTH`, an integer outside ±:data:`MAX_INT`."""
+    stack = [(data, key, 0)]
+    while stack:
+        value, where, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise InputError(f"config key {where or '(top)'}: nested deeper than {MAX_DEPTH} "
+                             f"levels")
+        if isinstance(value, Mapping):
+            stack += [(v, f"{where}.{k}" if where else str(k), depth + 1)
+                      for k, v in value.items()]
+        elif isinstance(value, (list, tuple)):
+            stack += [(v, where, depth + 1) for v in value]
+        elif isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_INT:
+            raise InputError(f"config key {where or '(top)'}: the integer {short_repr(value)} "
+                             f"is outside the range any setting takes (|n| <= 2**63 - 1)")
+
+
+def short_repr(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a huge input never fills the screen)."""
+    try:
+        text = repr(value)
+    except ValueError:  # an int too long to print
+        return "a number with too many digits"
+    return text if len(text) <= limit else f"{text[: limit - 5]} ...{text[-1]}"
 
 
 def _merge(base: dict, data: Mapping) -> dict:
@@ -80,12 +139,25 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     parses as JSON (numbers, lists, true/false, null), else the bare string."""
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
-        raise InputError(f"--set {text!r}: expected KEY=VALUE, e.g. search.eta=0.002")
+        raise InputError(f"--set {short_repr(text)}: expected KEY=VALUE, e.g. "
+                         f"search.eta=0.002")
+    key = key.strip()
+    if len(raw) > MAX_VALUE_CHARS:
+        raise InputError(f"--set {short_repr(key)}: the value has {len(raw):,} characters, "
+                         f"more than any setting takes ({MAX_VALUE_CHARS:,})")
     try:
         value = json.loads(raw)
     except json.JSONDecodeError:
         value = raw
-    return key.strip().split("."), value
+    except (ValueError, RecursionError):  # an integer of > 4300 digits, or deep nesting
+        raise InputError(f"--set {short_repr(key)}: the value is nested too deeply or has a "
+                         f"number with too many digits") from None
+    check_values(value, key)
+    return key.split("."), value
+
+
+MAX_VALUE_CHARS = 100_000
+"""The longest ``--set`` value accepted."""
 
 
 def flatten(data: Mapping, prefix: str = "") -> dict:
@@ -127,15 +199,11 @@ def overrides_to_dict(items: Iterable[str]) -> dict:
     return nest(flat, "--set ")
 
 
-def load_file(path: Path) -> dict:
-    """A TOML or JSON config file as a dict (``.toml`` is TOML, anything else JSON)."""
+def load_file(path: Path, what: str = "--config") -> dict:
+    """A TOML or JSON config file as a dict (``.toml`` is TOML, anything else JSON): a
+    regular UTF-8 file of at most 16 MiB, nested at most :data:`MAX_DEPTH` deep."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise InputError(f"--config {path}: {err.strerror or err}") from None
-    except UnicodeDecodeError as err:
-        raise InputError(f"--config {path}: not UTF-8 text (byte {err.start})") from None
+    text = read_user_file(path, what)
     try:
         if path.suffix == ".toml":
             import tomllib
@@ -144,13 +212,47 @@ def load_file(path: Path) -> dict:
         else:
             data = json.loads(text)
     except (ValueError, TypeError, RecursionError) as err:
-        raise InputError(f"--config {path}: not valid {path.suffix[1:] or 'JSON'}: "
+        raise InputError(f"{what} {path}: not valid {path.suffix[1:] or 'JSON'}: "
                          f"{str(err).splitlines()[0] if str(err) else type(err).__name__}"
                          ) from None
     if not isinstance(data, dict):
-        raise InputError(f"--config {path}: must hold one table/object of settings, not a "
+        raise InputError(f"{what} {path}: must hold one table/object of settings, not a "
                          f"{type(data).__name__}")
+    check_values(data)
     return data
+
+
+MAX_READ_BYTES = 16 * 2**20
+"""The largest file a reader of user input (``--config``, a sweep file) accepts."""
+
+
+def read_user_file(path: Path, what: str) -> str:
+    """The UTF-8 text of a file the user named (``--config``, a sweep file): a regular file
+    of at most :data:`MAX_READ_BYTES`; every problem is one :class:`InputError` naming it."""
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as err:
+        raise InputError(f"{what} {path}: {err.strerror or err}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InputError(f"{what} {path}: not a regular file")
+        if st.st_size > MAX_READ_BYTES:
+            raise InputError(f"{what} {path}: {st.st_size:,} bytes, more than the "
+                             f"{MAX_READ_BYTES // 2**20} MiB a settings file may have")
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            data = fh.read(MAX_READ_BYTES + 1)
+    except OSError as err:
+        raise InputError(f"{what} {path}: {err.strerror or err}") from None
+    finally:
+        os.close(fd)
+    if len(data) > MAX_READ_BYTES:
+        raise InputError(f"{what} {path}: more than {MAX_READ_BYTES // 2**20} MiB")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise InputError(f"{what} {path}: not UTF-8 text (byte {err.start})") from None
 
 
 def field_docs(cls: type) -> dict[str, str]:

@@ -179,5 +179,5 @@ def test_a_config_value_never_becomes_a_path_outside_results(tmp_path, monkeypat
     code = main(["pendulum", "--set", "preset=../../../../ESCAPED", "--runs", "1",
                  "--iterations", "1", "--quiet"])
     err = capsys.readouterr().err
-    assert code == 2 and "preset must be a plain name" in err
+    assert code == 2 and "is not a preset of pendulum" in err
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["a", "b", "cwd"]

@@ -206,7 +206,9 @@ def test_connect_to_nothing_is_an_error(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]  # closed again: nothing listens
-    with pytest.raises(ConnectionError, match="no Rerun viewer"):
+    from hybridpg_mj.errors import InputError
+
+    with pytest.raises(InputError, match="no Rerun viewer"):
         LiveRecorder(RerunSinks(file=tmp_path / "x.rrd",
                                 connect=f"rerun+http://127.0.0.1:{port}/proxy"),
                      {}, application_id="t", groups=["h"])

@@ -79,6 +79,22 @@ def _warnings_notice(warnings: list[str]) -> None:
               f"diverged", file=sys.stderr)
 
 
+def _interrupted(err: BaseException) -> int:
+    """One line for Ctrl-C (130) or SIGTERM (143); exit status 0 when the run's results
+    were already in place (the signal came after the last swap)."""
+    from hybridpg_mj.interrupts import Terminated
+
+    what = "terminated" if isinstance(err, Terminated) else "interrupted"
+    outdir = sys.modules.get("hybridpg_mj.files.outdir")
+    written = list(outdir.COMMITTED) if outdir is not None else []
+    if written:
+        print(f"hybridpg: {what} after the results were written to {written[-1]}",
+              file=sys.stderr)
+        return 0
+    print(f"hybridpg: {what}", file=sys.stderr)
+    return 143 if isinstance(err, Terminated) else 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``hybridpg`` (through :mod:`hybridpg_mj.__main__`); returns the exit
     status.  Ctrl-C: one line, 130; SIGTERM: one line, 143; either way the results directory
@@ -86,6 +102,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from hybridpg_mj.interrupts import Terminated, deferred, report_interrupt, sigterm_raises
 
     argv = list(sys.argv[1:] if argv is None else argv)
+    outdir = sys.modules.get("hybridpg_mj.files.outdir")
+    if outdir is not None:  # an earlier call in this process (tests) put results in place
+        outdir.COMMITTED.clear()
     try:
         with sigterm_raises():
             try:
@@ -110,12 +129,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = " ".join(str(err).split())
         print(f"hybridpg: error: {message}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("hybridpg: interrupted", file=sys.stderr)
-        return 130
-    except Terminated:
-        print("hybridpg: terminated", file=sys.stderr)
-        return 143
+    except (KeyboardInterrupt, Terminated) as err:
+        return _interrupted(err)
     except BrokenPipeError:  # the reader of our output went away (e.g. `| head`)
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())

@@ -50,7 +50,11 @@ def cmd_experiment(name: str, args: argparse.Namespace) -> int:
 
     with deferred():  # a signal during these imports is delivered after them
         from hybridpg_mj import experiments, report
-        from hybridpg_mj.experiments.protocol import config_document, resolve_config
+        from hybridpg_mj.experiments.protocol import (
+            config_document,
+            default_out,
+            resolve_config,
+        )
         from hybridpg_mj.jobs.progress import Progress
         from hybridpg_mj.jobs.run import run_experiment
         from hybridpg_mj.jsonio import dumps
@@ -61,7 +65,7 @@ def cmd_experiment(name: str, args: argparse.Namespace) -> int:
     if args.print_config:
         print(dumps(config_document(exp, config), indent=2))
         return 0
-    out = args.out or Path("results") / exp.out_name(config)
+    out = args.out or default_out(exp, config)
     total = exp.iterations(config)
     progress = Progress(total, args.quiet or total == 0, f"{exp.name} {config.preset}")
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from hybridpg_mj.cli import flags
@@ -24,37 +23,47 @@ def cmd_plot(args: argparse.Namespace) -> int:
     directory (``manifest.json`` of kind ``sweep``) from its ``summary.parquet``."""
     from hybridpg_mj import report
     from hybridpg_mj.errors import InputError
+    from hybridpg_mj.files.fs import read_own_json
+    from hybridpg_mj.files.outdir import add_to_marker, updating
 
     d = Path(args.dir)
     if _is_sweep(d):
         from hybridpg_mj.report import sweep
 
-        paths = sweep.redraw(d)
+        with updating(d) as root:  # the sweep's lock and marker, as for a run's directory
+            try:
+                paths = sweep.redraw(root)
+            except InputError:
+                raise
+            except (OSError, ValueError, KeyError, TypeError, IndexError,
+                    AttributeError) as err:  # pyarrow's errors are ValueErrors and OSErrors
+                raise InputError(f"{d}: cannot redraw from its files ({type(err).__name__}: "
+                                 f"{' '.join(str(err).split())[:200]})") from None
         print("\n".join(str(p) for p in paths))
         return 0
-    try:
-        kind = json.loads((d / "config.json").read_text()).get("experiment")
-    except (OSError, ValueError, AttributeError):
-        raise InputError(f"{d} is not a results directory (no readable config.json)") from None
+    config = read_own_json(d / "config.json")
+    kind = config.get("experiment") if isinstance(config, dict) else None
+    if kind is None:
+        raise InputError(f"{d} is not a results directory (no readable config.json)")
     module = report.load(kind) if kind in report.REPORTS else None
     if module is None or not hasattr(module, "redraw"):
         raise InputError(f"{d}: plot knows pendulum, synthetic and landscape results, "
                          f"not {kind!r}")
-    from hybridpg_mj.files.outdir import updating
-
-    with updating(d):
+    with updating(d) as root:
         try:
-            paths = module.redraw(d, traces=args.traces)
+            paths = module.redraw(root, traces=args.traces)
+        except InputError:
+            raise
         except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError) as err:
             raise InputError(f"{d}: cannot redraw from its files ({type(err).__name__}: "
                              f"{' '.join(str(err).split())[:200]})") from None
+        add_to_marker(root, [str(Path(p).relative_to(root)) for p in paths])
     print("\n".join(str(p) for p in paths))
     return 0
 
 
 def _is_sweep(d: Path) -> bool:
-    try:
-        manifest = json.loads((d / "manifest.json").read_text())
-    except (OSError, ValueError):
-        return False
+    from hybridpg_mj.files.fs import read_own_json
+
+    manifest = read_own_json(d / "manifest.json")
     return isinstance(manifest, dict) and manifest.get("kind") == "sweep"

@@ -42,6 +42,7 @@ def register(sub, name: str, help: str) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from hybridpg_mj import experiments
+    from hybridpg_mj.experiments.protocol import identifier
     from hybridpg_mj.files.sweepdir import SweepDir
     from hybridpg_mj.jobs import backends
     from hybridpg_mj.jobs.progress import UnitProgress
@@ -56,7 +57,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         backends.require_ray()
     elif args.ray_address is not None:
         raise InputError("--ray-address needs --backend ray")
-    out = args.out or Path("results") / f"sweep-{args.file.stem}"
+    out = args.out or Path("results") / identifier(f"sweep-{args.file.stem}",
+                                                   "the default output name (use --out)")
     d = SweepDir(out, plan, args.resume, args.force)
     try:
         todo = [u for u in plan.units if u.id not in d.done]
@@ -89,4 +91,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(table(summary))
         print(f"sweep: {d.out}/summary.json ({len(todo)} units run, "
               f"{len(plan.units) - len(todo)} resumed, {wall:.1f} s)")
-    return 0
+    failed = [p for p in summary["points"] if p["error"] is not None]
+    for p in failed:
+        print(f"hybridpg: unit {p['unit']} ({p['name']}) failed: {p['error']}",
+              file=sys.stderr)
+    if failed:
+        print(f"hybridpg: {len(failed)} of {len(plan.units)} units failed (exit status 3)",
+              file=sys.stderr)
+    return FAILED_UNITS if failed else 0
+
+
+FAILED_UNITS = 3
+"""The exit status of a sweep that finished with failed units (their reasons in
+``summary.json`` and on stderr)."""

@@ -19,23 +19,24 @@ PAPER_X0 = [0.8, 0.8, 0.2, 0.2]
 def parse_matrix(text: str, name: str, shape: tuple[int, ...]) -> np.ndarray:
     """Parse a JSON array of the given shape with finite entries (numbers only: strings,
     booleans and nulls are refused, not converted)."""
+    shown = text if len(text) <= 80 else f"{text[:70]} ..."
     try:
         data = json.loads(text)
-    except json.JSONDecodeError:
-        raise InputError(f"{name} is not a JSON array of numbers: {text!r}") from None
+    except (ValueError, RecursionError):  # not JSON, nested too deep, a 5000-digit number
+        raise InputError(f"{name} is not a JSON array of numbers: {shown!r}") from None
 
-    def numbers_only(v) -> bool:
+    def numbers_only(v, depth: int = 0) -> bool:
         if isinstance(v, list):
-            return all(numbers_only(e) for e in v)
+            return depth < len(shape) and all(numbers_only(e, depth + 1) for e in v)
         return isinstance(v, (int, float)) and not isinstance(v, bool)
 
     if not numbers_only(data):
-        raise InputError(f"{name} must hold numbers only (no strings, booleans or null): "
-                         f"{text!r}")
+        raise InputError(f"{name} must be a {len(shape)}-deep array of numbers only (no "
+                         f"strings, booleans or null): {shown!r}")
     try:
         value = np.asarray(data, dtype=float)
     except (ValueError, TypeError):
-        raise InputError(f"{name} is not a rectangular JSON array of numbers: {text!r}"
+        raise InputError(f"{name} is not a rectangular JSON array of numbers: {shown!r}"
                          ) from None
     if value.shape != shape:
         raise InputError(f"{name} must have shape {list(shape)}, got {list(value.shape)}")
@@ -115,6 +116,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
 
 def cmd_cost(args: argparse.Namespace) -> int:
     from hybridpg_mj.control import linearize
+    from hybridpg_mj.experiments.task import MAX_X0
     from hybridpg_mj.plants.tasks import default_x0
     from hybridpg_mj.verdict import VerdictConfig, fixed_windows, judge, plant_local_model
 
@@ -125,6 +127,10 @@ def cmd_cost(args: argparse.Namespace) -> int:
     x0 = (parse_matrix(given["task.x0"][1], given["task.x0"][0], (plant.n,))
           if given["task.x0"]
           else np.array(card.x0 if card.x0 is not None else default_x0(plant)))
+    if np.abs(x0).max() > MAX_X0:
+        raise InputError(f"{given['task.x0'][0] if given['task.x0'] else 'x0'} has an entry "
+                         f"of {np.abs(x0).max():.3g}, beyond what a run can start from "
+                         f"(|x0_i| <= {MAX_X0:g})")
     if not np.linalg.norm(x0) > 0:
         raise InputError(f"{given['task.x0'][0] if given['task.x0'] else 'x0'} is the "
                          f"equilibrium (all zeros): there is nothing to control")

@@ -22,10 +22,14 @@
   as an infinite cost never does for the engine); truncated: after the task's search
   horizon ``T`` steps.
 
-``reset`` starts from the card's ``x0`` (``options={"x0": ...}`` for another state);
-the dynamics are deterministic.  The vector environment advances all its copies in one
-simulator (for MuJoCo, one ``mujoco.batch.Batch``) with Gymnasium 1.x's next-step autoreset:
-the step after an episode ends resets that copy and ignores its action.
+``reset`` starts from the card's ``x0`` (``options={"x0": ...}`` for another state, one
+per copy in a vector env or one for all); the dynamics are deterministic.  The vector
+environment advances all its copies in one simulator (for MuJoCo, one
+``mujoco.batch.Batch``) with Gymnasium 1.x's next-step autoreset, exactly as
+``SyncVectorEnv`` over single environments: the step after an episode ends resets that copy
+to the card's ``x0`` and ignores its action.  Inputs are validated: an action or ``x0`` of
+the wrong shape, not numbers, or not finite is a ``ValueError`` that names it, and a step
+after the episode ended (or before ``reset``) is Gymnasium's ``ResetNeeded``.
 """
 
 from __future__ import annotations
@@ -86,6 +90,48 @@ class TaskSpec:
         return np.asarray(lo, float), np.asarray(hi, float)
 
 
+MAX_X0 = 1e3
+"""The largest ``|x0_i|`` a reset accepts (as the experiments' ``task.x0``)."""
+
+
+def checked_x0(x0, n: int, copies: int | None = None) -> np.ndarray:
+    """``options["x0"]`` as floats ``(n,)`` (or ``(copies, n)`` for a vector env, where an
+    ``(n,)`` state is every copy's): a ``ValueError`` naming it otherwise (no broadcasting
+    of a shorter state, nothing non-finite, nothing beyond :data:`MAX_X0`)."""
+    try:
+        x = np.array(x0, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"options['x0'] must be an array of {n} numbers, got "
+                         f"{type(x0).__name__}") from None
+    shapes = [(n,)] + ([(copies, n)] if copies is not None else [])
+    if x.shape not in shapes:
+        raise ValueError(f"options['x0'] must have shape {' or '.join(map(str, shapes))} "
+                         f"(the state: {n} numbers), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("options['x0'] must be finite")
+    if np.abs(x).max() > MAX_X0:
+        raise ValueError(f"options['x0'] has an entry of {np.abs(x).max():.3g}, beyond "
+                         f"|x0_i| <= {MAX_X0:g}")
+    return x
+
+
+def checked_action(action, shape: tuple[int, ...]) -> np.ndarray:
+    """An action as floats of ``shape``: a ``ValueError`` naming the action, its expected
+    shape and dtype otherwise (``None``, strings, NaN and ±inf are refused)."""
+    if action is None:
+        raise ValueError(f"the action is None; expected float64 of shape {shape}")
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"the action must be numbers of shape {shape}, got "
+                         f"{type(action).__name__}") from None
+    if a.shape != shape:
+        raise ValueError(f"the action must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("the action must be finite (got NaN or ±inf)")
+    return a
+
+
 def quadratic(x: np.ndarray, W: np.ndarray) -> np.ndarray:
     """``(b,)`` the rows' ``xᵀ W x`` for ``x: (b, k)``, elementwise only (a row's value does
     not depend on the batch it is in)."""
@@ -108,14 +154,14 @@ class _Loops:
         self.limit = np.zeros(b)
 
     def reset(self, rows: np.ndarray, x0: np.ndarray) -> None:
+        x0 = np.broadcast_to(x0, (len(rows), self.spec.plant.n))
         if len(rows) == self.b:
-            self.sim.set_state(np.broadcast_to(x0, (self.b, self.spec.plant.n)))
+            self.sim.set_state(x0)
         else:
-            self.sim.set_rows(rows, np.broadcast_to(x0, (len(rows), self.spec.plant.n)))
+            self.sim.set_rows(rows, x0)
         self.x[rows] = x0
         self.t[rows] = 0
-        self.limit[rows] = self.spec.bound * np.maximum(1.0, np.abs(np.atleast_2d(x0)).max(
-            axis=1))
+        self.limit[rows] = self.spec.bound * np.maximum(1.0, np.abs(x0).max(axis=1))
 
     def step(self, U: np.ndarray, rows: np.ndarray):
         """Advance ``rows``; returns ``(reward, terminated, truncated)`` over all rows
@@ -151,15 +197,24 @@ class TaskEnv(gym.Env):
         self.render_mode = render_mode
         self._loops = _Loops(self.spec_, 1, 1)
         self._all = np.arange(1)
+        self._live = False  # reset and not yet ended
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        x0 = np.asarray((options or {}).get("x0", self.spec_.x0), dtype=float)
+        options = options or {}
+        x0 = (checked_x0(options["x0"], self.spec_.plant.n) if "x0" in options
+              else self.spec_.x0)
         self._loops.reset(self._all, x0)
+        self._live = True
         return self._loops.x[0].copy(), {}
 
     def step(self, action):
-        reward, term, trunc = self._loops.step(np.asarray(action)[None], self._all)
+        if not self._live:
+            raise gym.error.ResetNeeded("step() before reset() or after the episode ended "
+                                        "(terminated or truncated): call reset()")
+        a = checked_action(action, self.action_space.shape)
+        reward, term, trunc = self._loops.step(a[None], self._all)
+        self._live = not (term[0] or trunc[0])
         return self._loops.x[0].copy(), float(reward[0]), bool(term[0]), bool(trunc[0]), {}
 
 
@@ -181,21 +236,31 @@ class TaskVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self._loops = _Loops(self.spec_, self.num_envs, threads)
         self._done = np.zeros(self.num_envs, dtype=bool)
-        self._x0 = self.spec_.x0
+        self._reset = False
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self._x0 = np.asarray((options or {}).get("x0", self.spec_.x0), dtype=float)
-        self._loops.reset(np.arange(self.num_envs), self._x0)
+        options = options or {}
+        x0 = (checked_x0(options["x0"], self.spec_.plant.n, self.num_envs) if "x0" in options
+              else self.spec_.x0)
+        self._loops.reset(np.arange(self.num_envs), x0)
         self._done[:] = False
+        self._reset = True
         return self._loops.x.copy(), {}
 
     def step(self, actions):
+        """Next-step autoreset, as ``SyncVectorEnv`` over single environments: a copy whose
+        episode ended restarts from the card's ``x0`` (as a single environment's ``reset()``
+        without options does) and its action is ignored."""
+        if not self._reset:
+            raise gym.error.ResetNeeded("step() before reset(): call reset()")
+        a = checked_action(actions, self.action_space.shape)
         again = np.flatnonzero(self._done)
         live = np.flatnonzero(~self._done)
-        reward, term, trunc = self._loops.step(actions, live)
+        reward, term, trunc = self._loops.step(a, live)
         if again.size:
-            self._loops.reset(again, self._x0)
+            self._loops.reset(again, np.broadcast_to(self.spec_.x0, (again.size,
+                                                                     self.spec_.plant.n)))
             reward[again], term[again], trunc[again] = 0.0, False, False
         self._done = term | trunc
         return self._loops.x.copy(), reward, term, trunc, {}

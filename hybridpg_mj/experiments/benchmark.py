@@ -39,7 +39,7 @@ from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import linearize
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments import pendulum
-from hybridpg_mj.experiments.common import check_memory, check_work
+from hybridpg_mj.experiments.common import ROW_BYTES, check_footprint
 from hybridpg_mj.experiments.outcomes import (
     bootstrap_median,
     median,
@@ -55,12 +55,19 @@ from hybridpg_mj.experiments.protocol import (
     Sweepable,
     build_config,
 )
-from hybridpg_mj.experiments.task import build_plant, lqr_gain, resolve_task, sample_box_gains
+from hybridpg_mj.experiments.task import (
+    build_plant,
+    check_search,
+    check_verdict,
+    lqr_gain,
+    resolve_task,
+    sample_box_gains,
+)
 from hybridpg_mj.methods import load as load_method
 from hybridpg_mj.methods.protocol import MethodSpec
 from hybridpg_mj.methods.runs import ERROR, Runs, batched_runs, protocol_runs
 from hybridpg_mj.plants import TASKS
-from hybridpg_mj.plants.tasks import card_overrides
+from hybridpg_mj.plants.tasks import card_overrides, task_dims
 from hybridpg_mj.search import Problem
 from hybridpg_mj.search.reference import best_known, multistart
 from hybridpg_mj.verdict import OUTCOMES, VerdictConfig, plant_local_model
@@ -169,10 +176,24 @@ class BenchmarkConfig:
         if not 1 <= self.init_batch <= 1_000_000:
             raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
         self.verdict.validate()
+        check_footprint("benchmark", *self.footprint(), self.max_env_steps)
+
+    def footprint(self) -> tuple[float, float]:
+        """``(env-steps, peak memory in bytes)`` estimated from the settings: the search's
+        samples and about as many again for judging the reports; the largest batch of one
+        method's runs (they run together) and every run's reports."""
         runs = run_count(self)
-        check_memory("benchmark", runs, 1000, 36)
-        # the search's samples and about as many again for judging its reports
-        check_work("benchmark", 2.0 * runs * (self.budget or 1_152_000), self.max_env_steps)
+        per_method = len(self.starts) * len(self.seeds) * self.runs
+        budget = self.budget or 1_152_000
+        rows = 0
+        for task in self.tasks:
+            d = task_dims(task)[0] * task_dims(task)[1]
+            for m in self.methods:
+                spec = load_method(m.name)
+                rows = max(rows, per_method * spec.rows(spec.settings(m.preset, m.settings), d))
+        reports = min(budget, budget // (self.eval_every or 4800) + 2) * (8 * 36 + 16)
+        memory = ROW_BYTES * (rows + self.init_batch) + runs * reports
+        return 2.0 * runs * budget, memory
 
 
 def quick_config() -> BenchmarkConfig:
@@ -235,6 +256,21 @@ def method_settings(spec: MethodSpec, choice: MethodChoice, task: str, T: int) -
         overrides.pop("horizon_s", None)
         overrides["T"] = T
     return spec.settings(choice.preset, overrides)
+
+
+def preflight(config: BenchmarkConfig) -> None:
+    """The checks that need each task's plant (its sizes and step): the verdict's horizons
+    and every built-in search's settings on it (a full frame has at most ``d`` directions)."""
+    for task in config.tasks:
+        n, p, dt = task_dims(task)
+        tc = task_config(config, task)
+        check_verdict(tc.verdict, dt)
+        T = tc.search.for_step(dt).T
+        for i, choice in enumerate(config.methods):
+            spec = load_method(choice.name)
+            if spec.card_preset is not None:
+                check_search(method_settings(spec, choice, task, T), n, p, dt,
+                             f"methods[{i}].settings", f"method {choice.title} on {task}: ")
 
 
 def run_benchmark(config: BenchmarkConfig, progress: Callable | None = None
@@ -472,7 +508,7 @@ def sweep_rows(summary: dict) -> list[dict]:
 SPEC = Experiment(
     name="benchmark", help="the leaderboard: tasks x methods x starts x seeds",
     config_type=BenchmarkConfig, presets=CONFIG_PRESETS, run=run_benchmark,
-    summarise=summary, out_name=lambda c: f"benchmark-{c.preset}",
+    summarise=summary, out_name=lambda c: f"benchmark-{c.preset}", preflight=preflight,
     iterations=lambda c: len(c.tasks) * len(c.methods),
     shortcuts=(Shortcut("--runs", "runs", "runs per seed, task, method and start",
                         bounds=(1, 10_000)),

@@ -46,20 +46,18 @@ def timing_record(wall_time: dict, samples: np.ndarray, eval_samples: np.ndarray
 
 
 MEMORY_LIMIT = 8 * 2**30
-"""Refuse configs whose histories would need more than this (a third of this machine)."""
+"""Refuse configs whose estimated peak memory exceeds this (a third of this machine)."""
+ROW_BYTES = 4096
+"""Memory of one loop of the rollout engine: a ``mujoco.batch`` simulation's state (0.35 KB
+measured on the cart-pole) and the engine's numpy rows (feedback, cost, bound: 0.3 KB at
+n = 4), with room for larger plants."""
+HISTORY_BYTES = 36
+"""Per run and iterate beside the gain's entries: cost, outcome, ρ, samples, ratio."""
 
 
-def check_memory(what: str, runs: int, iterations: int, d: int) -> None:
-    """Raise :class:`InputError` before work starts if ``runs`` histories of ``iterations``
-    gains with ``d`` entries (plus cost, outcome, ρ, samples) would exceed
-    :data:`MEMORY_LIMIT`."""
-    from hybridpg_mj.errors import InputError
-
-    need = runs * (iterations + 1) * (8 * (d + 4) + 36)
-    if need > MEMORY_LIMIT:
-        raise InputError(f"{what}: {runs} runs x {iterations} iterations need about "
-                         f"{need / 2**30:.1f} GiB for their histories (limit "
-                         f"{MEMORY_LIMIT / 2**30:.0f} GiB); use fewer runs or iterations")
+def history_bytes(runs: int, iterations: int, d: int) -> float:
+    """Memory of ``runs`` histories of ``iterations + 1`` gains with ``d`` entries."""
+    return float(runs) * (iterations + 1) * (8 * (d + 4) + HISTORY_BYTES)
 
 
 MAX_ENV_STEPS = 2e10
@@ -72,20 +70,37 @@ control step of the task cards)."""
 def estimated_steps(runs: int, search, verdict) -> float:
     """Env-steps of ``runs`` runs of ``search`` judged by ``verdict``: every iteration's
     rollouts and one verdict horizon per iterate (the verdict may extend it)."""
-    T = search.T if search.horizon_s is None else search.horizon_s / ESTIMATE_DT
+    T = search_steps(search)
     judge = verdict.horizon_s / ESTIMATE_DT
     return float(runs) * (search.M * (search.rollouts_per_iteration * T + judge) + judge)
 
 
-def check_work(what: str, steps: float, limit: float) -> None:
-    """Refuse, before any work, a config whose estimated env-steps exceed ``limit``: one
-    line with the estimate and the setting that raises the limit."""
+def search_steps(search) -> float:
+    """The search's rollout horizon in steps (``horizon_s`` at :data:`ESTIMATE_DT`)."""
+    return float(search.T if search.horizon_s is None else search.horizon_s / ESTIMATE_DT)
+
+
+def search_rows(runs: int, search, verdict, support: int = 1) -> float:
+    """Loops of the rollout engine that ``runs`` runs of the policy search hold at once:
+    each run's rollouts and its verdict slots (:func:`~hybridpg_mj.search.policy_search`)."""
+    depth = math.ceil(verdict.horizon_s / ESTIMATE_DT / max(1.0, search_steps(search))) + 2
+    return float(runs) * (search.rollouts_per_iteration + support * depth)
+
+
+def check_footprint(what: str, env_steps: float, memory_bytes: float, limit: float) -> None:
+    """Refuse, before any work, a config whose estimated env-steps exceed ``limit`` (its
+    ``max_env_steps``) or whose estimated peak memory exceeds :data:`MEMORY_LIMIT`: one
+    line with the estimate and what to change."""
     if not (math.isfinite(limit) and limit > 0):
         raise InputError(f"max_env_steps must be finite and > 0, got {limit}")
-    if steps > limit:
-        raise InputError(f"{what}: about {steps:.2g} env-steps (~{steps / 6e5 / 3600:.1f} h at "
-                         f"600 k steps/s), above max_env_steps = {limit:.2g}; make it smaller "
-                         f"or pass --set max_env_steps={steps:.2g}")
+    if memory_bytes > MEMORY_LIMIT:
+        raise InputError(f"{what}: needs about {memory_bytes / 2**30:.3g} GiB of memory (limit "
+                         f"{MEMORY_LIMIT / 2**30:.0f} GiB); use fewer runs, iterations, "
+                         f"candidates or a smaller population")
+    if env_steps > limit:
+        raise InputError(f"{what}: about {env_steps:.2g} env-steps (~{env_steps / 6e5 / 3600:.1f} "
+                         f"h at 600 k steps/s), above max_env_steps = {limit:.2g}; make it "
+                         f"smaller or pass --set max_env_steps={env_steps:.2g}")
 
 
 def check_positive(name: str, value: float) -> None:

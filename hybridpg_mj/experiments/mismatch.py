@@ -35,10 +35,12 @@ from hybridpg_mj.control import identify_least_squares, linearize, lqr
 from hybridpg_mj.control.lqr import LQRError
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
-    check_memory,
-    check_work,
+    ROW_BYTES,
+    check_footprint,
     estimated_steps,
+    history_bytes,
     quantile,
+    search_rows,
 )
 from hybridpg_mj.experiments.pendulum import run_generator
 from hybridpg_mj.experiments.protocol import SEARCH_SHORTCUTS, Experiment, identifier
@@ -51,6 +53,7 @@ from hybridpg_mj.experiments.task import (
     pin_model,
     plant_name,
     plant_notices,
+    plant_preflight,
     plant_settings,
     resolve_task,
     sample_box_gains,
@@ -92,10 +95,16 @@ class MismatchConfig(PlantRunConfig):
         for k in self.sysid_samples:
             if not 1 <= k <= 10_000_000:
                 raise InputError(f"sysid_samples must be in [1, 1e7], got {k}")
+        if not self.factors or not self.scan:
+            raise InputError(f"factors and scan must not be empty, got {list(self.factors)} "
+                             f"and {list(self.scan)}")
         points = 1 + len(self.parameters) * len(self.factors) + len(self.sysid_samples) + 1
-        check_memory("mismatch", points * self.runs, self.search.M, 6)
-        check_work("mismatch", estimated_steps(points * self.runs, self.search, self.verdict),
-                   self.max_env_steps)
+        runs = points * self.runs
+        memory = (history_bytes(runs, self.search.M, 6)
+                  + ROW_BYTES * (search_rows(runs, self.search, self.verdict)
+                                 + self.init_batch + len(self.scan) * len(self.parameters)))
+        check_footprint("mismatch", estimated_steps(runs, self.search, self.verdict), memory,
+                        self.max_env_steps)
 
 
 def preset_config(name: str) -> MismatchConfig:
@@ -175,7 +184,7 @@ def run_mismatch(config: MismatchConfig,
 
     c_fd = float(verdict(k_fd[None])[0][0])
     if not np.isfinite(c_fd):
-        raise InputError(f"K_lin does not stabilise the plant from x0 = {list(tk.x0)}")
+        raise InputError(f"K_lin does not stabilise the plant from x0 = {tk.x0.tolist()}")
     optimum = multistart(lambda K: verdict(K)[0], k_fd, config.k_star_scales,
                          always=config.k_star_always)
 
@@ -308,4 +317,4 @@ SPEC = Experiment(
     config_type=MismatchConfig, presets=CONFIG_PRESETS, run=run_mismatch, summarise=summary,
     out_name=lambda c: f"mismatch-{plant_name(c)}-{identifier(c.preset, 'preset')}",
     iterations=iterations, shortcuts=(*PLANT_SHORTCUTS, *SEARCH_SHORTCUTS),
-    plant_settings=plant_settings, notices=plant_notices)
+    plant_settings=plant_settings, notices=plant_notices, preflight=plant_preflight)

@@ -45,11 +45,13 @@ from hybridpg_mj.control import linearize
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     METHODS,
-    check_memory,
-    check_work,
+    ROW_BYTES,
+    check_footprint,
     estimated_steps,
+    history_bytes,
     improvement,
     quantile,
+    search_rows,
     timing_record,
     versions,
 )
@@ -85,6 +87,7 @@ from hybridpg_mj.experiments.task import (  # noqa: F401  (PendulumConfig's sub-
     pin_model,
     plant_name,
     plant_notices,
+    plant_preflight,
     plant_settings,
     resolve_task,
     sample_box_gains,
@@ -132,11 +135,17 @@ class PendulumConfig(PlantRunConfig):
         if not self.model_error.exact and self.linear_model != "nominal":
             raise InputError("model_error applies to linear_model = 'nominal' only (the "
                              "simulated plant is never changed)")
+        check_footprint("pendulum", *self.footprint(), self.max_env_steps)
+
+    def footprint(self) -> tuple[float, float]:
+        """``(env-steps, peak memory in bytes)`` estimated from the settings alone."""
+        runs = 2 * self.runs * len(self.root_seeds)
         n = len(self.task.x0) if self.task.x0 is not None else 6
-        check_memory("pendulum", 2 * self.runs * len(self.root_seeds), self.search.M,
-                     n * len(self.task.r or (1,)))
-        check_work("pendulum", estimated_steps(2 * self.runs * len(self.root_seeds),
-                                               self.search, self.verdict), self.max_env_steps)
+        d = n * len(self.task.r or (1,))
+        memory = (history_bytes(runs, self.search.M, d)
+                  + ROW_BYTES * (search_rows(runs, self.search, self.verdict)
+                                 + self.init_batch + 2 * d))
+        return estimated_steps(runs, self.search, self.verdict), memory
 
     @property
     def root_seeds(self) -> tuple[int, ...]:
@@ -221,7 +230,7 @@ def run_pendulum(
 
     c_lin = float(exact(k_lin[None])[0])
     if not np.isfinite(c_lin):
-        raise InputError(f"K_lin does not stabilise {name} from x0 = {list(tk.x0)} "
+        raise InputError(f"K_lin does not stabilise {name} from x0 = {tk.x0.tolist()} "
                          f"(set task.x0 closer to the equilibrium)")
     optimum = multistart(exact, k_lin if config.linear_model == "fd" else k_fd,
                          config.k_star_scales, always=config.k_star_always)
@@ -425,7 +434,8 @@ SPEC = Experiment(
     shortcuts=(*PLANT_SHORTCUTS, LINEAR_MODEL, *SEARCH_SHORTCUTS,
                Shortcut("--seeds", "seeds", "several root seeds into one result, e.g. 0-4 or "
                         "0,3,7 (replaces --seed)", bounds=(0, 2**63 - 1))),
-    plant_settings=plant_settings, notices=plant_notices, recordable=True,
+    plant_settings=plant_settings, notices=plant_notices, preflight=plant_preflight,
+    recordable=True,
     sweep=search_sweep(lambda c: 2 * c.runs * len(c.root_seeds),
                        lambda c: "per method" + ("" if len(c.root_seeds) == 1
                                                  else f" x {len(c.root_seeds)} seeds")))

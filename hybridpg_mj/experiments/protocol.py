@@ -75,6 +75,9 @@ class Experiment:
     """Whether ``--rerun`` can record this experiment (:mod:`hybridpg_mj.record`)."""
     companion: Companion | None = None
     sweep: Sweepable | None = None
+    preflight: Callable[[Any], None] | None = None
+    """``preflight(config)``: the checks that need more than the config (its plant's sizes
+    and step), made before any work, in a run and in ``--print-config`` alike."""
     """How ``hybridpg sweep`` counts and tabulates one unit of this experiment; ``None``:
     not a sweep kind."""
 
@@ -160,9 +163,27 @@ def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
             raise InputError(f"--config {config_file} is a {kind!r} config, not {exp.name!r}")
     short = nest({k: v for k, v in shortcuts.items() if v is not None})
     config = build_config(exp, preset, [data, short, overrides_to_dict(overrides)])
-    config.validate()
-    exp.out_name(config)  # the names a default output path is built from are plain names
+    check_config(exp, config)
     return config
+
+
+def check_config(exp: Experiment, config: Any) -> None:
+    """Every check a config passes before any work (a run and ``--print-config`` alike):
+    its ``validate()``, a preset that exists, and plain names for its default output path."""
+    config.validate()
+    name = getattr(config, "preset", None)
+    if name is not None and name not in exp.presets:
+        raise InputError(f"preset {name!r} is not a preset of {exp.name} (presets: "
+                         f"{', '.join(exp.presets)})")
+    default_out(exp, config)
+    if exp.preflight is not None:
+        exp.preflight(config)
+
+
+def default_out(exp: Experiment, config: Any) -> Path:
+    """The default results directory of ``config``: ``results/<out_name>``, built from plain
+    names only (:func:`identifier`), for every experiment alike."""
+    return Path("results") / identifier(exp.out_name(config), "the default output name")
 
 
 def config_document(exp: Experiment, config: Any) -> dict:

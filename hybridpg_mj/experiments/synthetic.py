@@ -64,12 +64,14 @@ from hybridpg_mj.config import to_dict
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     METHODS,
-    check_memory,
+    ROW_BYTES,
+    check_footprint,
     check_run_settings,
-    check_work,
     estimated_steps,
+    history_bytes,
     improvement,
     quantile,
+    search_rows,
     timing_record,
     versions,
 )
@@ -147,10 +149,10 @@ class SyntheticConfig:
     threads: int | None = None
     """Rollout threads (the numpy plant is single-threaded; kept for the CLI)."""
     verdict: VerdictConfig = VerdictConfig(horizon_s=100.0, max_horizon_s=400.0, chunk_s=100.0)
+    """How a gain is judged (``dt = 1``: seconds are steps); C(K) sums over ``horizon_s``."""
     max_env_steps: float = 2e10
     """Refuse, before any work, a config whose estimated env-steps exceed this (about 9 h at
     600 k steps/s); raise it to run a larger one."""
-    """How a gain is judged (``dt = 1``: seconds are steps); C(K) sums over ``horizon_s``."""
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad setting."""
@@ -166,10 +168,11 @@ class SyntheticConfig:
             raise InputError(f"orthogonal directions need J <= {N_STATE * N_INPUT}")
         if self.threads is not None and not 1 <= self.threads <= MAX_THREADS:
             raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
-        check_memory("synthetic", 2 * self.runs * len(self.ells), self.search.M,
-                     N_STATE * N_INPUT)
-        check_work("synthetic", estimated_steps(2 * self.runs * len(self.ells) * 2,
-                                                self.search, self.verdict), self.max_env_steps)
+        runs = 2 * self.runs * len(self.ells)
+        memory = (history_bytes(runs, self.search.M, N_STATE * N_INPUT)
+                  + ROW_BYTES * search_rows(runs, self.search, self.verdict, support=2))
+        check_footprint("synthetic", estimated_steps(2 * runs, self.search, self.verdict),
+                        memory, self.max_env_steps)
 
 
 def preset_config(name: str) -> SyntheticConfig:

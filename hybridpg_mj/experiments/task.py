@@ -7,6 +7,7 @@ flags.  Used by the pendulum (Figure 4) and the mismatch experiments.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 from dataclasses import dataclass, field
@@ -271,6 +272,75 @@ PLANT_SHORTCUTS = (
 LINEAR_MODEL = Shortcut("--linear-model", "linear_model",
                         "(A, B) for K_lin: finite differences, least squares, or a wrong "
                         "(nominal) model", choices=lambda: list(LINEAR_MODELS))
+
+
+MAX_X0 = 1e3
+"""The largest ``|x0_i|`` (m, rad, m/s, rad/s) a run may start from: far beyond any card's,
+well within what a double-precision simulation and its quadratic cost can hold."""
+
+
+@functools.lru_cache(maxsize=64)
+def _dims(plant: str | None, model: str | None, stamp: tuple, integrator: str | None,
+          keyframe: str | None) -> tuple[int, int, float]:
+    card = user_card(model) if model else task(plant)
+    p = card.build(integrator=integrator, keyframe=keyframe)
+    return p.n, p.p, p.dt
+
+
+def plant_dims(config) -> tuple[int, int, float]:
+    """``(n, p, dt)`` of a config's plant, built once per process (and file version)."""
+    stamp: tuple = ()
+    if config.model:
+        try:
+            st = Path(config.model).stat()
+        except OSError as err:
+            raise InputError(f"model {config.model}: {err.strerror or err}") from None
+        stamp = (st.st_mtime_ns, st.st_size)
+    return _dims(config.plant, config.model, stamp, config.integrator, config.task.keyframe)
+
+
+def check_search(search: SearchConfig, n: int, p: int, dt: float, key: str = "search",
+                 where: str = "") -> None:
+    """The search settings that need the plant: a full frame has at most ``d = n p``
+    directions, and the rollout horizon is at least one step (``key``: where the settings
+    are in the config; ``where``: what the message starts with)."""
+    if search.orthogonal and search.J > n * p:
+        raise InputError(f"{where}{key}.J = {search.J} orthogonal directions, but K has "
+                         f"only d = p n = {n * p} entries (set {key}.J <= {n * p} or "
+                         f"{key}.orthogonal = false)")
+    if search.horizon_s is not None and round(search.horizon_s / dt) < 1:
+        raise InputError(f"{where}{key}.horizon_s = {search.horizon_s:g} s is shorter than "
+                         f"one control step of {dt:g} s")
+
+
+def check_verdict(verdict: VerdictConfig, dt: float) -> None:
+    """Every horizon of the verdict at least one control step of ``dt`` s."""
+    for name in ("horizon_s", "chunk_s"):
+        value = getattr(verdict, name)
+        if value < dt:
+            raise InputError(f"verdict.{name} = {value:g} s is shorter than one control step "
+                             f"of {dt:g} s")
+
+
+def check_task(t: TaskConfig, n: int, p: int, where: str) -> None:
+    """The task overrides' sizes against the plant's, and an x0 the plant can simulate."""
+    for key, v, k in (("x0", t.x0, n), ("q", t.q, n), ("r", t.r, p)):
+        if v is not None and len(v) != k:
+            raise InputError(f"task.{key} has {len(v)} entries; {where} has n = {n}, p = {p}")
+    if t.box is not None and len(t.box) != n * p:
+        raise InputError(f"task.box has {len(t.box)} intervals; K has p·n = {n * p} entries")
+    if t.x0 is not None and max(abs(v) for v in t.x0) > MAX_X0:
+        raise InputError(f"task.x0 has an entry of {max(abs(v) for v in t.x0):.3g}, beyond what "
+                         f"a run can start from (|x0_i| <= {MAX_X0:g})")
+
+
+def plant_preflight(config) -> None:
+    """The checks of a plant experiment's config that need its plant's sizes and step (a run
+    and ``--print-config`` alike): the task's sizes, the search and the verdict."""
+    n, p, dt = plant_dims(config)
+    check_task(config.task, n, p, f"plant {config.model or config.plant}")
+    check_search(config.search, n, p, dt)
+    check_verdict(config.verdict, dt)
 
 
 def plant_name(config) -> str:

@@ -42,10 +42,11 @@ from typing import Any
 
 from hybridpg_mj import __version__
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.files import fs
 from hybridpg_mj.interrupts import deferred
 from hybridpg_mj.jsonio import dumps, write_json
 
-MARKER = ".hybridpg-results"
+MARKER = fs.MARKER
 TOOL = "hybridpg_mj"
 
 
@@ -91,13 +92,7 @@ def _resolve(out: Path) -> Path:
 def read_marker(path: Path) -> dict | None:
     """The marker of a directory this tool wrote (tool, version, token, files), or None; a
     marker that is a link is not one."""
-    m = Path(path) / MARKER
-    try:
-        if m.is_symlink():
-            return None
-        data = json.loads(m.read_text())
-    except (OSError, ValueError):
-        return None
+    data = fs.read_own_json(Path(path) / MARKER, limit=16 * 2**20)
     return data if isinstance(data, dict) and data.get("tool") == TOOL else None
 
 
@@ -107,14 +102,16 @@ def is_results_dir(path: Path) -> bool:
 
 
 def foreign_files(path: Path) -> list[str]:
-    """Entries of a results directory that the run that wrote it did not write (a marker
-    without its list of files, from an earlier version, vouches for everything)."""
+    """Entries of a results directory that the tool did not write: every entry its marker
+    does not list (a marker without a list of files, hand-written or from an earlier
+    version, vouches for nothing).  The tool's own temporary files (:func:`~hybridpg_mj.
+    files.fs.is_own_temp`) are not foreign: :func:`check_target` removes the dead ones."""
     marker = read_marker(path) or {}
     written = marker.get("files")
-    if not isinstance(written, list):
-        return []
-    known = {MARKER, *written}
-    return sorted(rel for rel in _tree(path) if rel not in known)
+    known = {MARKER, *(w for w in written if isinstance(w, str))} \
+        if isinstance(written, list) else {MARKER}
+    return sorted(rel for rel in _tree(path)
+                  if rel not in known and not fs.is_own_temp(os.path.basename(rel)))
 
 
 def _tree(path: Path) -> list[str]:
@@ -138,12 +135,24 @@ def check_target(out: Path, force: bool) -> None:
                          f"choose another --out")
     if not force:
         raise InputError(f"--out {out} holds earlier results; pass --force to replace them")
+    refuse_foreign(out)
+
+
+def refuse_foreign(out: Path) -> None:
+    """Remove the tool's dead temporary files under ``out``, then refuse (one line) if
+    anything is left that the tool did not write (:func:`foreign_files`)."""
+    for root, dirs, _ in os.walk(out, followlinks=False):
+        fs.remove_dead_temps(Path(root))
+        dirs[:] = [d for d in dirs if not os.path.islink(os.path.join(root, d))]
     foreign = foreign_files(out)
     if foreign:
         shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3
                                           else "")
-        raise InputError(f"--out {out} holds files hybridpg did not write ({shown}): move them "
-                         f"or choose another --out")
+        listed = isinstance((read_marker(out) or {}).get("files"), list)
+        why = "" if listed else (f" (its {MARKER} lists no files: it was written by hand or "
+                                 f"by an earlier version)")
+        raise InputError(f"--out {out} holds files hybridpg did not write ({shown}){why}: move "
+                         f"them or choose another --out")
 
 
 # ----------------------------------------------------------------------------- the lock
@@ -179,11 +188,14 @@ class OutLock:
                     self._remove_made()
                     raise InputError(f"--out {self.out}: the lock {self.path} is a symbolic "
                                      f"link or not a file ({err.strerror}); remove it") from None
-                if not stat.S_ISREG(os.fstat(fd).st_mode):
+                st = os.fstat(fd)
+                if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
                     os.close(fd)
                     self._remove_made()
-                    raise InputError(f"--out {self.out}: the lock {self.path} is not a regular "
-                                     f"file; remove it")
+                    what = ("not a regular file" if not stat.S_ISREG(st.st_mode) else
+                            f"a file with {st.st_nlink} links (a hard link to another file)")
+                    raise InputError(f"--out {self.out}: the lock {self.path} is {what}; "
+                                     f"remove it")
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except BlockingIOError:
@@ -200,6 +212,12 @@ class OutLock:
                 if not same:  # its previous holder unlinked it before we locked it
                     os.close(fd)
                     continue
+                held = os.pread(fd, 64, 0)
+                if held and not re.fullmatch(rb"\d+\n?", held):  # never truncate a user's file
+                    os.close(fd)
+                    self._remove_made()
+                    raise InputError(f"--out {self.out}: {self.path} is not a lock of hybridpg "
+                                     f"(it holds other data); move it")
                 os.ftruncate(fd, 0)
                 os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
                 self.fd = fd
@@ -228,6 +246,10 @@ class OutLock:
 
 
 _HELD: dict[Path, OutLock] = {}
+
+COMMITTED: list[Path] = []
+"""Results directories this process has put in place (a signal that arrives after the swap
+is reported as "interrupted after the results were written", exit status 0)."""
 
 
 def release_out_lock(out: Path) -> None:
@@ -258,10 +280,26 @@ def updating(path: Path) -> Iterator[Path]:
     lock = OutLock(path)
     lock.acquire()
     try:
+        if not is_results_dir(path):  # replaced while we waited for the lock
+            raise InputError(f"{path} is not a results directory written by hybridpg")
+        fs.remove_dead_temps(path)
         with deferred():
             yield path
     finally:
         lock.release()
+
+
+def add_to_marker(path: Path, names: list[str]) -> None:
+    """List ``names`` (relative) in the marker of the results directory ``path``, before
+    they are written, so that a later ``--force`` knows them as the tool's own."""
+    marker = read_marker(path)
+    if marker is None:
+        raise InputError(f"{path} is not a results directory written by hybridpg")
+    files = marker.get("files") if isinstance(marker.get("files"), list) else []
+    new = [n for n in names if n not in files]
+    if new:
+        fs.write_bytes(Path(path) / MARKER, json.dumps({**marker, "files": sorted(
+            {*files, *new})}) + "\n")
 
 
 # ----------------------------------------------------------------------------- leftovers
@@ -278,16 +316,6 @@ def _proven(entry: Path, token: str) -> bool:
     return marker is not None and marker.get("token") == token
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's process
-        return True
-    return True
-
-
 def _remove_stale(out: Path) -> None:
     """Remove the partial and trash directories of dead runs beside ``out`` (the caller holds
     the lock, so no live run of this version is writing them); one line on stderr if any."""
@@ -302,7 +330,7 @@ def _remove_stale(out: Path) -> None:
         kind, pid, token = match.group(1), int(match.group(2)), match.group(3)
         if pid == os.getpid():
             continue
-        if _alive(pid):
+        if fs.pid_alive(pid):
             kept.append(f"{entry.name} (pid {pid} is running)")
             continue
         if not _proven(entry, token):
@@ -356,9 +384,7 @@ class ResultsDir:
         data: dict = {"tool": TOOL, "version": __version__, "token": self.token}
         if files is not None:
             data["files"] = files
-        tmp = self.path / f"{MARKER}.tmp"
-        tmp.write_text(json.dumps(data) + "\n")
-        tmp.replace(self.path / MARKER)
+        fs.write_bytes(self.path / MARKER, json.dumps(data) + "\n")
 
     def __enter__(self) -> ResultsDir:
         try:
@@ -408,6 +434,7 @@ class ResultsDir:
             else:  # absent, or an empty directory (which a rename replaces)
                 self.path.rename(self.out)
             self.path = None
+            COMMITTED.append(self.out)  # a signal held back till now reports it was written
 
     def file(self, name: str) -> Path:
         """Path of ``name`` inside the (temporary) directory being written."""

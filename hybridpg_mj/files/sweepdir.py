@@ -5,11 +5,8 @@ for the protocol)."""
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
-import os
-import shutil
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -18,13 +15,22 @@ import pyarrow as pa
 
 from hybridpg_mj import __version__
 from hybridpg_mj.errors import InputError
-from hybridpg_mj.files.outdir import MARKER, TOOL, OutLock, _resolve, is_results_dir
+from hybridpg_mj.files import fs
+from hybridpg_mj.files.outdir import (
+    MARKER,
+    TOOL,
+    OutLock,
+    _resolve,
+    is_results_dir,
+    read_marker,
+    refuse_foreign,
+)
 from hybridpg_mj.files.tables import conform, declare, field, infer_column, table_bytes
-from hybridpg_mj.interrupts import deferred
 from hybridpg_mj.jsonio import dumps, jsonable
 
 MANIFEST = "manifest.json"
 UNITS = "units"
+SWEEP_FILE = "sweep.toml"
 
 
 SUMMARY_TABLE = "summary.parquet"
@@ -32,15 +38,17 @@ SUMMARY_SCHEMA_VERSION = 2
 """Layout version of ``summary.parquet`` (its ``schema`` column)."""
 
 
+def _is_record(rec: Any) -> bool:
+    """Whether ``rec`` has the shape of a unit's record (anything else is run again)."""
+    return (isinstance(rec, dict) and isinstance(rec.get("timing"), dict)
+            and isinstance(rec["timing"].get("samples"), int)
+            and "summary" in rec and (rec.get("error") is None or isinstance(rec["error"], str))
+            and (rec["summary"] is None or isinstance(rec["summary"], dict)))
+
+
 def _atomic_write(path: Path, text: str | bytes) -> None:
-    """Write ``path`` whole or not at all (tmp file, fsync, rename)."""
-    tmp = path.parent / f".{path.name}.tmp-{os.getpid()}"
-    with open(tmp, "wb" if isinstance(text, bytes) else "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    with deferred():
-        os.replace(tmp, path)
+    """Write ``path`` whole or not at all, never through a link (tmp, fsync, rename)."""
+    fs.write_bytes(path, text, sync=True)
 
 
 class SweepDir:
@@ -58,6 +66,11 @@ class SweepDir:
             self.lock.release()
             raise
 
+    def names(self) -> list[str]:
+        """Every name this sweep writes in its directory (its marker lists them)."""
+        return [SWEEP_FILE, MANIFEST, "summary.json", SUMMARY_TABLE, "timing.json", UNITS,
+                *(f"{UNITS}/{u.id}.json" for u in self.plan.units)]
+
     def _open(self, resume: bool, force: bool) -> None:
         out = self.out
         nonempty = out.is_dir() and any(out.iterdir())
@@ -71,7 +84,7 @@ class SweepDir:
         if nonempty and resume and manifest is not None:
             if manifest.get("plan_hash") != self.plan.hash:
                 raise InputError(f"--out {out} was started from a different sweep plan "
-                                 f"({manifest.get('plan_hash', '?')[:12]}, this file: "
+                                 f"({str(manifest.get('plan_hash', '?'))[:12]}, this file: "
                                  f"{self.plan.hash[:12]}); use another --out or --force")
         elif nonempty and not force:
             assert manifest is not None
@@ -79,37 +92,40 @@ class SweepDir:
             hint = "pass --resume to continue it or " if state == "partial" else ""
             raise InputError(f"--out {out} holds a {state} sweep; {hint}pass --force to "
                              f"start over")
-        elif nonempty:  # force: start over
-            with deferred():
-                shutil.rmtree(out)
-        with deferred():
-            (out / UNITS).mkdir(parents=True, exist_ok=True)
-        marker = out / MARKER
-        if not marker.exists():
-            _atomic_write(marker, json.dumps({"tool": TOOL, "version": __version__}) + "\n")
-        for tmp in itertools.chain(out.glob(".*.tmp-*"), (out / UNITS).glob(".*.tmp-*")):
-            tmp.unlink(missing_ok=True)  # a write cut short by a kill (we hold the lock)
-        (out / "summary.json").unlink(missing_ok=True)
-        (out / SUMMARY_TABLE).unlink(missing_ok=True)
-        (out / "timing.json").unlink(missing_ok=True)
-        _atomic_write(out / "sweep.toml", self.plan.text)
+        elif nonempty:  # force: start over, if nothing in it is a user's
+            refuse_foreign(out)
+            fs.remove_tree(out)
+        if not out.exists():
+            out.parent.mkdir(parents=True, exist_ok=True)
+        fs.make_dir(out)
+        self._mark()
+        fs.make_dir(out / UNITS)
+        for where in (out, out / UNITS):  # writes cut short by a kill (we hold the lock)
+            fs.remove_dead_temps(where)
+        for name in ("summary.json", SUMMARY_TABLE, "timing.json"):
+            (out / name).unlink(missing_ok=True)  # a link is removed, never followed
+        _atomic_write(out / SWEEP_FILE, self.plan.text)
         self.done = self._load_done()
         self.write_manifest()
 
+    def _mark(self) -> None:
+        """The marker, listing every name the sweep writes (before it writes them)."""
+        old = read_marker(self.out) or {}
+        files = old.get("files") if isinstance(old.get("files"), list) else []
+        _atomic_write(self.out / MARKER, json.dumps(
+            {"tool": TOOL, "version": __version__, "kind": "sweep",
+             "files": sorted({*files, *self.names()})}) + "\n")
+
     def _manifest(self) -> dict | None:
-        try:
-            m = json.loads((self.out / MANIFEST).read_text())
-        except (OSError, ValueError):
-            return None
+        m = fs.read_own_json(self.out / MANIFEST)
         return m if isinstance(m, dict) and m.get("kind") == "sweep" else None
 
     def _load_done(self) -> dict[str, dict]:
         """Finished units: a unit file whose config is the plan's (others are ignored)."""
         done = {}
         for u in self.plan.units:
-            try:
-                rec = json.loads((self.out / UNITS / f"{u.id}.json").read_text())
-            except (OSError, ValueError):
+            rec = fs.read_own_json(self.out / UNITS / f"{u.id}.json")  # never through a link
+            if not _is_record(rec) or rec.get("died"):  # a dead worker's: run it again
                 continue
             if rec.get("config") == jsonable(u.config):
                 done[u.id] = rec

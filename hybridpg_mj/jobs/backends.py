@@ -4,15 +4,18 @@ Both backends take the units still to run and yield ``(unit, result)`` as units 
 any order; the caller persists each one.  A unit's result depends on its config only, so the
 order, the worker count and the backend do not change ``summary.json``.
 
-* ``local`` (default): a ``multiprocessing`` pool of spawned worker processes (``--workers``,
-  default the machine's cores), each unit's rollouts on ``cores / workers`` threads unless its
-  config sets ``threads``.  One worker runs the units in this process.  Processes, not
-  threads: the search's Python between engine calls holds the GIL, and the synthetic plant is
-  numpy on small arrays (measured in the README, "Sweeps").  ``--local-pool thread`` is
-  kept for the comparison.  A worker whose parent dies (SIGKILL) exits within a second.
+* ``local`` (default): spawned worker processes (``--workers``, default the machine's cores),
+  each running one unit at a time, its rollouts on ``cores / workers`` threads unless its
+  config sets ``threads``.  Processes, not threads: the search's Python between engine
+  calls holds the GIL, and the synthetic plant is numpy on small arrays (measured in the
+  README, "Sweeps").  A worker that dies (``os._exit``, a signal, the OOM killer) fails the
+  unit it ran, with the reason, and a new worker takes the next unit; a worker whose parent
+  dies (SIGKILL) exits within a second.  ``--local-pool thread`` runs the units in this
+  process (one after another with one worker), kept for the comparison.
 * ``ray``: one Ray task per unit (``num_cpus`` = its rollout threads, default 1);
   ``--ray-address`` joins a running cluster (every node needs this package installed),
   otherwise a local instance with ``--workers`` CPUs starts and is shut down at the end.
+  A task that fails (its worker crashed, a node was lost) fails its unit, with the reason.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import time
 from collections.abc import Iterator
 
 from hybridpg_mj.errors import InputError
-from hybridpg_mj.jobs.units import Unit, execute_unit
+from hybridpg_mj.jobs.units import Unit, execute_unit, failed_record
 
 RAY_HINT = "--backend ray needs Ray, an optional extra: pip install 'hybridpg_mj[ray]'"
 
@@ -56,7 +59,7 @@ def _run_one(item: tuple[Unit, int | None]) -> tuple[str, dict]:
 
 
 def _watch_parent() -> None:
-    """Pool initializer: exit when the parent process is gone (it was killed)."""
+    """In a worker: exit when the parent process is gone (it was killed)."""
     parent = os.getppid()
 
     def watch() -> None:
@@ -65,6 +68,65 @@ def _watch_parent() -> None:
         os._exit(1)
 
     threading.Thread(target=watch, daemon=True).start()
+
+
+def _serve(conn) -> None:
+    """A worker process: run the units it is sent, one at a time, until told to stop."""
+    _watch_parent()
+    while True:
+        try:
+            item = conn.recv()
+        except (EOFError, OSError):
+            return
+        if item is None:
+            return
+        conn.send(_run_one(item))
+
+
+def died(unit: Unit, how: str) -> dict:
+    """The record of a unit whose worker died: failed, with the reason."""
+    return failed_record(f"its worker process died ({how}) while it ran")
+
+
+def _how(exitcode: int | None) -> str:
+    if exitcode is None:
+        return "no exit status"
+    if exitcode < 0:
+        import signal
+
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit status {exitcode}"
+
+
+class _Worker:
+    """One spawned worker process and the unit it is running (``None``: idle)."""
+
+    def __init__(self, ctx):
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(child,), daemon=True)
+        self.proc.start()
+        child.close()
+        self.unit: Unit | None = None
+
+    def give(self, item: tuple[Unit, int | None]) -> None:
+        self.unit = item[0]
+        self.conn.send(item)
+
+    def stop(self) -> None:
+        try:
+            self.conn.send(None)
+        except OSError:
+            pass
+        self.conn.close()
+
+    def kill(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join()
+        self.conn.close()
 
 
 class LocalBackend:
@@ -81,29 +143,66 @@ class LocalBackend:
         items = [(u, self.threads) for u in units]
         if not units:
             return
-        if self.workers == 1:
+        if self.pool == "thread":
+            yield from self._threads(items, by_id)
+        else:
+            yield from self._processes(items)
+
+    def _processes(self, items) -> Iterator[tuple[Unit, dict]]:
+        """Units on spawned worker processes (no fork of a threaded MuJoCo process), one at
+        a time each.  A worker that dies (``os._exit``, a signal, the OOM killer) fails
+        exactly the unit it ran, with the reason; a new worker takes the next unit."""
+        import multiprocessing
+        from collections import deque
+        from multiprocessing.connection import wait
+
+        ctx = multiprocessing.get_context("spawn")
+        queue = deque(items)
+        pool = [_Worker(ctx) for _ in range(min(self.workers, len(items)))]
+        try:
+            for w in pool:
+                w.give(queue.popleft())
+            while any(w.unit is not None for w in pool):
+                busy = [w for w in pool if w.unit is not None]
+                wait([w.conn for w in busy] + [w.proc.sentinel for w in busy])
+                for k, w in enumerate(pool):
+                    if w.unit is None:
+                        continue
+                    unit = w.unit
+                    if w.conn.poll():
+                        try:
+                            uid, result = w.conn.recv()
+                        except (EOFError, OSError):
+                            uid, result = None, None
+                        if uid is not None:
+                            assert uid == unit.id
+                            w.unit = None
+                            yield unit, result
+                            if queue:
+                                w.give(queue.popleft())
+                            continue
+                    if w.proc.is_alive():
+                        continue
+                    w.kill()  # dead: its unit failed; a fresh worker takes the queue
+                    yield unit, died(unit, _how(w.proc.exitcode))
+                    pool[k] = _Worker(ctx) if queue else w
+                    pool[k].unit = None
+                    if queue:
+                        pool[k].give(queue.popleft())
+            for w in pool:
+                w.stop()
+            for w in pool:
+                w.proc.join(timeout=10)
+        finally:
+            for w in pool:
+                w.kill()
+
+    def _threads(self, items, by_id) -> Iterator[tuple[Unit, dict]]:
+        if self.workers == 1:  # in this process, one after another
             for item in items:
                 uid, result = _run_one(item)
                 yield by_id[uid], result
-        elif self.pool == "thread":
-            yield from self._threads(items, by_id)
-        else:
-            yield from self._processes(items, by_id)
-
-    def _processes(self, items, by_id) -> Iterator[tuple[Unit, dict]]:
-        import multiprocessing
-
-        ctx = multiprocessing.get_context("spawn")  # no fork of a threaded MuJoCo process
-        pool = ctx.Pool(min(self.workers, len(items)), initializer=_watch_parent)
-        try:
-            for uid, result in pool.imap_unordered(_run_one, items, chunksize=1):
-                yield by_id[uid], result
-            pool.close()
-            pool.join()
-        finally:
-            pool.terminate()
-
-    def _threads(self, items, by_id) -> Iterator[tuple[Unit, dict]]:
+            return
         from concurrent.futures import ThreadPoolExecutor, as_completed
 
         ex = ThreadPoolExecutor(self.workers)
@@ -153,7 +252,13 @@ class RayBackend:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 for ref in ready:
                     unit = pending.pop(ref)
-                    uid, result = ray.get(ref)
+                    try:
+                        uid, result = ray.get(ref)
+                    except Exception as err:  # noqa: BLE001  (a crashed worker, a lost node)
+                        reason = " ".join(str(err).split())[:300]
+                        yield unit, failed_record(f"its Ray task failed: {type(err).__name__}:"
+                                                  f" {reason}")
+                        continue
                     assert uid == unit.id
                     yield unit, result
         finally:

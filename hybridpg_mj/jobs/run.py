@@ -101,5 +101,7 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
                                                                d.sub(exp.companion.subdir))
             if recorder is not None:
                 recorder.finish(res, summary, doc)
+        for line in (recorder.notices if recorder is not None else ()):
+            notice(line)
     return RunOutcome(Path(out), summary, side_summary,
                       recorder.web_url if recorder is not None else None, res)

@@ -65,9 +65,9 @@ from pathlib import Path
 from typing import Any
 
 from hybridpg_mj import experiments
-from hybridpg_mj.config import flatten, from_dict, load_file, nest, to_dict
+from hybridpg_mj.config import flatten, from_dict, load_file, nest, read_user_file, to_dict
 from hybridpg_mj.errors import InputError
-from hybridpg_mj.experiments.protocol import build_config
+from hybridpg_mj.experiments.protocol import build_config, check_config
 from hybridpg_mj.jobs.units import Unit
 from hybridpg_mj.jsonio import dumps, jsonable
 
@@ -109,12 +109,9 @@ def sample_budget(kind: str, config: Any) -> int:
 def load_plan(path: Path) -> Plan:
     """Read and validate a sweep file; every unit's config is resolved and validated."""
     path = Path(path)
+    text = read_user_file(path, "sweep file")
     try:
-        text = path.read_text()
-    except OSError as err:
-        raise InputError(f"sweep file {path}: {err.strerror or err}") from None
-    try:
-        data = load_file(path)
+        data = load_file(path, what="sweep file")
     except InputError as err:
         raise InputError(str(err).replace("--config", "sweep file", 1)) from None
     where = f"sweep file {path}"
@@ -160,10 +157,11 @@ def load_plan(path: Path) -> Plan:
         for j, values in enumerate(itertools.product(*grid.values())):
             point = dict(zip(grid, values, strict=True))
             overrides = {**fixed, **point}
-            label = f"{at}, point {j + 1} {dumps(point)}" if grid else at
+            label = (f"{at}, point {j + 1} {json.dumps(point, default=str)}" if grid
+                     else at)  # NaN shown as NaN
             try:
                 config = build_config(exp, preset, [nest(overrides)])
-                config.validate()
+                check_config(exp, config)
             except InputError as err:
                 raise InputError(f"{label}: {err}") from None
             doc = {"experiment": kind, **to_dict(config)}

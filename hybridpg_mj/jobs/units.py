@@ -52,7 +52,18 @@ def execute_unit(kind: str, config: dict, threads: int | None) -> dict:
         samples, eval_samples = exp.sweep.samples(res)
     except InputError as err:
         summary, error, samples, eval_samples = None, " ".join(str(err).split()), 0, 0
+    except (Exception, SystemExit) as err:  # noqa: BLE001  (a failed unit, not a failed sweep)
+        summary, samples, eval_samples = None, 0, 0
+        error = f"{type(err).__name__}: {' '.join(str(err).split())}"[:300]
     return {"summary": summary, "error": error,
             "timing": {"wall_s": time.perf_counter() - t0, "samples": samples,
                        "eval_samples": eval_samples, "threads": cfg.threads,
                        "pid": os.getpid(), "host": os.uname().nodename}}
+
+
+def failed_record(reason: str) -> dict:
+    """The record of a unit that did not run to its end (its worker died): an error and no
+    summary, in the shape :func:`execute_unit` returns; ``--resume`` runs it again."""
+    return {"summary": None, "error": reason, "died": True,
+            "timing": {"wall_s": 0.0, "samples": 0, "eval_samples": 0, "threads": None,
+                       "pid": None, "host": os.uname().nodename}}

@@ -183,10 +183,18 @@ def random_search(oracle: Oracle, K0: np.ndarray, s: RandomSearchSettings,
     return inc.K
 
 
+def cma_popsize(s: CMASettings, d: int) -> int:
+    """Candidates per generation: ``popsize``, or cma's default ``4 + ⌊3 ln d⌋``."""
+    import math
+
+    return s.popsize or 4 + int(3 * math.log(d))
+
+
 CMA_ES = MethodSpec("cma-es", "CMA-ES (the cma package), ask/tell", cma_es, CMASettings,
-                    available=lambda: installed("cma"))
+                    available=lambda: installed("cma"), rows=cma_popsize)
 NELDER_MEAD = MethodSpec("nelder-mead", "scipy.optimize.minimize, Nelder-Mead", nelder_mead,
                          SimplexSettings)
 POWELL = MethodSpec("powell", "scipy.optimize.minimize, Powell", powell, PowellSettings)
 RANDOM_SEARCH = MethodSpec("random-search", "plain (1+lambda) random search, fixed step",
-                           random_search, RandomSearchSettings)
+                           random_search, RandomSearchSettings,
+                           rows=lambda s, d: s.candidates)

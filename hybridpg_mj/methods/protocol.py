@@ -43,6 +43,8 @@ class MethodError(Exception):
 
 
 MAX_REFUSALS = 100
+MAX_BATCH = 100_000
+"""The most gains a method may ask the cost of in one call."""
 """Requests beyond the budget after which a run fails (a method that ignores the end of
 its budget would otherwise ask forever)."""
 
@@ -94,6 +96,9 @@ class Oracle:
                               f"(b, {self.p}, {self.n})")
         if not np.all(np.isfinite(K)):
             raise MethodError("asked for the cost of a gain that is not finite")
+        if len(K) > MAX_BATCH:
+            raise MethodError(f"asked for the cost of {len(K):,} gains at once (at most "
+                              f"{MAX_BATCH:,})")
         self.charge(len(K) * self.T)
         c = np.asarray(self._evaluate(K, self._sample_x0(len(K))), dtype=float)
         return float(c[0]) if single else c
@@ -134,6 +139,10 @@ class MethodSpec:
     """The method steps :meth:`Oracle.env` (its runs go one after another, unbatched)."""
     card_preset: str | None = None
     """The search preset whose task-card settings apply under the user's (built-ins)."""
+    rows: Callable[[Any, int], int] = lambda settings, d: 1
+    """``rows(settings, d)``: the rollouts one run asks for at once with these settings, for
+    gains of ``d`` entries (its batch: a population, a set of candidates); the benchmark's
+    memory estimate refuses absurd ones before any work."""
 
     def settings(self, preset: str = "default", overrides: Mapping | None = None) -> Any:
         """The settings of ``preset`` with ``overrides`` (a nested dict) applied, validated."""

@@ -37,10 +37,15 @@ def batched(problem: Problem, K0: np.ndarray, budget: int, settings: SearchConfi
     return policy_search(problem, K0, dataclasses.replace(settings, M=M), rngs, callback)
 
 
+def _rows(settings: SearchConfig, d: int) -> int:
+    """A run's rollouts per iteration and its verdict slots (the default depth at most)."""
+    return settings.rollouts_per_iteration + 16
+
+
 def _spec(name: str, preset: str, help: str) -> MethodSpec:
     return MethodSpec(name=name, help=help, solve=None, settings_type=SearchConfig,
                       presets={"default": PRESETS[preset]}, batched=batched,
-                      card_preset=preset)
+                      card_preset=preset, rows=_rows)
 
 
 ZO = _spec("zo", "default", "zeroth-order policy search, the default preset (two-point, "

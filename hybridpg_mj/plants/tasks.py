@@ -20,6 +20,7 @@ search horizon in seconds and ``J = n · p``
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -234,6 +235,14 @@ TASKS: dict[str, TaskCard] = {
         notes="n = 6; parameters in the MJCF; Euler at 0.01 s, frame_skip 5 (tau = 0.05 s)"),
 }
 DEFAULT_TASK = "cartpole"
+
+
+@functools.lru_cache(maxsize=64)
+def task_dims(name: str, integrator: str | None = None) -> tuple[int, int, float]:
+    """``(n, p, dt)`` of the registered plant ``name`` (built once per process: the checks
+    made before any work need the sizes, not a simulator)."""
+    plant = task(name).build(integrator=integrator)
+    return plant.n, plant.p, plant.dt
 
 
 def user_card(path: str | Path) -> TaskCard:

@@ -111,9 +111,13 @@ def _marks(*paths: str) -> list[str]:
     return [f"+ landscape/{p}" for p in paths] + ["+ landscape/k_lin", "+ landscape/k_star"]
 
 
-def landscape_recording(example: int, result, summary: dict, path: Path) -> None:
-    """Write the recording of one landscape to ``path``."""
-    rec = open_stream(f"hybridpg_landscape_example{example}", RerunSinks(file=Path(path)))
+def landscape_recording(example: int, result, summary: dict, sinks: RerunSinks | Path
+                        ) -> list[str]:
+    """Record one landscape on ``sinks`` (a path: that file only); returns the notices of
+    a live stream that was cut."""
+    if not isinstance(sinks, RerunSinks):
+        sinks = RerunSinks(file=Path(sinks))
+    rec = open_stream(f"hybridpg_landscape_example{example}", sinks)
     legend = rrb.TextDocumentView(origin="landscape/legend", name="legend")
     if example == 1:
         rec.send_blueprint(rrb.Blueprint(rrb.Horizontal(
@@ -139,3 +143,4 @@ def landscape_recording(example: int, result, summary: dict, path: Path) -> None
     send_properties(rec, {"config": config, "summary": summary, "versions": versions()})
     rec.flush()
     rec.disconnect()
+    return rec.lost()

@@ -160,3 +160,7 @@ class LiveRecorder:
         """Flush and close every sink (writes the file's footer)."""
         self.flush()
         self.rec.disconnect()
+        self.notices = self.rec.lost()
+
+    notices: list[str] = []
+    """What the user should read about the sinks after :meth:`finish` (a lost stream)."""

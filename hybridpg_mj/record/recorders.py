@@ -30,6 +30,11 @@ class _Pendulum:
     def __call__(self, it) -> None:
         self.live(it)
 
+    @property
+    def notices(self) -> list[str]:
+        """Lines for the user after ``finish`` (a live stream that was cut)."""
+        return list(self.live.notices)
+
     def finish(self, res, summary: dict, config: dict) -> None:
         from hybridpg_mj.experiments import pendulum as pend
 
@@ -54,11 +59,22 @@ class _Synthetic(_Pendulum):
 
 
 class _Landscape:
-    """A landscape has no iterates: it is recorded after the fact, into the file only."""
+    """A landscape has no iterates: it is recorded after the fact, on every sink (a viewer
+    to stream to is checked before the run)."""
 
     web_url = None
+    notices: list[str] = []
 
     def __init__(self, sinks: RerunSinks, config: Any):
+        from hybridpg_mj.errors import InputError
+        from hybridpg_mj.record.sinks import check_reachable
+
+        if sinks.serve:
+            raise InputError("landscape is recorded when it is done, not live: drop "
+                             "--rerun-serve (--rerun writes the file, --rerun-connect streams "
+                             "it to a running viewer)")
+        if sinks.connect is not None:
+            check_reachable(sinks.connect)
         self.sinks = sinks
 
     def __call__(self, it) -> None:
@@ -67,7 +83,8 @@ class _Landscape:
     def finish(self, res, summary: dict, config: dict) -> None:
         from hybridpg_mj.record.landscape import landscape_recording
 
-        landscape_recording(res.config.example, res.result, summary, self.sinks.file)
+        self.notices = landscape_recording(res.config.example, res.result, summary,
+                                           self.sinks)
         compact(self.sinks.file)
 
 

@@ -86,6 +86,12 @@ def _num(v, pct: bool = False) -> str:
     return f"{v:,.0f}"
 
 
+def md_cell(text: str) -> str:
+    """``text`` as one Markdown table cell: ``|`` and ``\\`` escaped, line breaks as spaces
+    (a label never adds a column)."""
+    return " ".join(str(text).replace("\\", "\\\\").replace("|", "\\|").split())
+
+
 def markdown(s: dict) -> str:
     """The leaderboard as a Markdown table."""
     lines = ["| task | method | start | runs | stabilised % [95 %] | certified % | reached 98 % "
@@ -95,7 +101,8 @@ def markdown(s: dict) -> str:
         gap = (f"{r['final_gap']:.2e} [{r['final_gap_lo']:.1e}, {r['final_gap_hi']:.1e}]"
                if r["final_gap"] is not None and np.isfinite(r["final_gap"]) else "∞")
         lines.append(
-            f"| {r['task']} | {r['method']} | {r['start']} | {r['runs']} | "
+            f"| {md_cell(r['task'])} | {md_cell(r['method'])} | {md_cell(r['start'])} | "
+            f"{r['runs']} | "
             f"{_num(r['stabilised_rate'], True)} [{_num(r['stabilised_lo'], True)}, "
             f"{_num(r['stabilised_hi'], True)}] | {_num(r['certified_rate'], True)} | "
             f"{_num(r['reached_98pct_rate'], True)} | "
@@ -110,7 +117,7 @@ def pivot(rows: list[dict]) -> str:
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     keys = list(dict.fromkeys((r["method"], r["start"]) for r in rows))
     cell = {(r["task"], r["method"], r["start"]): r for r in rows}
-    lines = ["| method | start | " + " | ".join(tasks) + " |",
+    lines = ["| method | start | " + " | ".join(md_cell(t) for t in tasks) + " |",
              "|---|---|" + "---|" * len(tasks)]
     for method, start in keys:
         cells = []
@@ -123,7 +130,7 @@ def pivot(rows: list[dict]) -> str:
             cells.append(f"{100 * r['stabilised_rate']:.0f} % · {_count(r['samples_to_98pct'])}"
                          f" [{_count(r['samples_to_98pct_lo'])}, "
                          f"{_count(r['samples_to_98pct_hi'])}] · {reached}/{r['runs']}")
-        lines.append(f"| {method} | {start} | " + " | ".join(cells) + " |")
+        lines.append(f"| {md_cell(method)} | {md_cell(start)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

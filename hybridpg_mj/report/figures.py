@@ -28,24 +28,14 @@ def save(fig, stem: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     Each file is written beside its name and renamed over it, with SIGINT and SIGTERM held
     back: a figure is whole or absent, and a link at its name is replaced, never followed.
     """
-    import os
-    import secrets
-
-    from hybridpg_mj.interrupts import deferred
+    from hybridpg_mj.files import fs
 
     paths = []
     for fmt in formats:
         path = Path(f"{stem}.{fmt}")
         meta = {"CreationDate": None} if fmt == "pdf" else {"Software": None}
-        tmp = path.with_name(f".{path.name}.tmp-{secrets.token_hex(4)}")
-        with deferred():
-            try:
-                with open(tmp, "xb") as fh:  # O_EXCL: never through a planted link
-                    fig.savefig(fh, format=fmt, dpi=120, metadata=meta)
-                os.replace(tmp, path)
-            finally:
-                if tmp.exists():
-                    tmp.unlink()
+        fs.write_aside(path, lambda fh, fmt=fmt, meta=meta: fig.savefig(
+            fh, format=fmt, dpi=120, metadata=meta))
         paths.append(path)
     plt.close(fig)
     return paths

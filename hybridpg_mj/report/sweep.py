@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 from collections import defaultdict
 from pathlib import Path
@@ -45,7 +44,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hybridpg_mj.errors import InputError  # noqa: E402
-from hybridpg_mj.interrupts import deferred  # noqa: E402
+from hybridpg_mj.files import fs  # noqa: E402
+from hybridpg_mj.files.fs import read_own_json  # noqa: E402
+from hybridpg_mj.files.outdir import add_to_marker  # noqa: E402
 from hybridpg_mj.jsonio import dumps  # noqa: E402
 from hybridpg_mj.report.figures import COLORS, save  # noqa: E402
 
@@ -96,7 +97,7 @@ def sensitivity_maps(sweep_dir: Path, out_dir: Path) -> list[Path]:
     """Draw every map and J/T figure the sweep's experiment names allow; returns the PNGs."""
     points = load_points(sweep_dir)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True)  # a directory the runner names
     groups: dict[str, list[dict]] = defaultdict(list)
     for p in points:
         groups[p["name"]].append(p)
@@ -264,7 +265,7 @@ def summary_rows(sweep_dir: Path) -> list[dict]:
         return pq.read_table(sweep_dir / SUMMARY_TABLE).to_pylist()
     from hybridpg_mj import experiments
 
-    return summary_table(json.loads((sweep_dir / "summary.json").read_text()),
+    return summary_table(_summary(sweep_dir),
                          experiments.sweep_rows).to_pylist()
 
 
@@ -272,37 +273,46 @@ def redraw(sweep_dir: Path, traces: bool = False) -> list[Path]:
     """``hybridpg plot DIR`` of a complete sweep directory: the figures per grid axis (see
     the module docstring) in ``DIR/figures``; returns their paths.  ``traces`` is ignored."""
     sweep_dir = Path(sweep_dir)
-    try:
-        manifest = json.loads((sweep_dir / "manifest.json").read_text())
-    except (OSError, ValueError):
-        raise InputError(f"{sweep_dir} is not a sweep directory (no readable "
-                         f"manifest.json)") from None
-    if manifest.get("status") != "complete" or not (sweep_dir / "summary.json").exists():
+    manifest = read_own_json(sweep_dir / "manifest.json")
+    if not isinstance(manifest, dict):
+        raise InputError(f"{sweep_dir} is not a sweep directory (no readable manifest.json)")
+    if manifest.get("status") != "complete":
         raise InputError(f"{sweep_dir}: the sweep is {manifest.get('status', 'unknown')}, not "
                          f"complete; finish it with hybridpg sweep FILE --out {sweep_dir} "
                          f"--resume, then plot")
+    if not (sweep_dir / "summary.json").is_file():
+        raise InputError(f"{sweep_dir}: the sweep's manifest says complete but its "
+                         f"summary.json is missing; run it again with hybridpg sweep FILE "
+                         f"--out {sweep_dir} --resume")
     rows = summary_rows(sweep_dir)
     out_dir = sweep_dir / "figures"
-    out_dir.mkdir(exist_ok=True)
     by_name: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
         by_name[r["name"]].append(r)
-    paths = []
+    plots = []
     for name, group in by_name.items():
         axes = [k for k in group[0] if k not in FIXED_COLUMNS
                 and any(r[k] is not None for r in group)]
-        for axis in axes:
-            paths.append(_axis_figure(group, name, axis, [a for a in axes if a != axis],
-                                      out_dir / f"{_slug(name)}_vs_{_slug(axis)}.png"))
-    board = leaderboard(json.loads((sweep_dir / "summary.json").read_text()))
+        plots += [(group, name, axis, [a for a in axes if a != axis],
+                   f"{_slug(name)}_vs_{_slug(axis)}.png") for axis in axes]
+    board = leaderboard(_summary(sweep_dir))
+    names = [p[-1] for p in plots] + (["leaderboard.md"] if board else [])
+    # the marker lists every figure before it is written (a later --force knows them)
+    add_to_marker(sweep_dir, [out_dir.name, *(f"{out_dir.name}/{n}" for n in names)])
+    fs.make_dir(out_dir)  # a planted link at figures/ is refused, never followed
+    paths = [_axis_figure(*p[:-1], out_dir / p[-1]) for p in plots]
     if board:
-        path = out_dir / "leaderboard.md"
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        tmp.write_text(board + "\n")
-        with deferred():
-            os.replace(tmp, path)
-        paths.append(path)
+        fs.write_bytes(out_dir / "leaderboard.md", board + "\n")
+        paths.append(out_dir / "leaderboard.md")
     return paths
+
+
+def _summary(sweep_dir: Path) -> dict:
+    """The sweep's ``summary.json`` (a file the tool wrote, read with a size cap)."""
+    summary = read_own_json(Path(sweep_dir) / "summary.json")
+    if not isinstance(summary, dict) or not isinstance(summary.get("points"), list):
+        raise InputError(f"{sweep_dir}: summary.json is not a sweep's summary")
+    return summary
 
 
 def _slug(text: str) -> str:
@@ -371,12 +381,9 @@ def _key(v) -> tuple:
 def _save_png(fig, path: Path) -> Path:
     """Save ``fig`` as PNG at ``path`` atomically (a temporary file beside it, then
     ``os.replace``; no software stamp, so the same figure gives the same bytes)."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None})
-        with deferred():
-            os.replace(tmp, path)
+        fs.write_aside(path, lambda fh: fig.savefig(fh, format="png", dpi=120,
+                                                    metadata={"Software": None}))
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return path
