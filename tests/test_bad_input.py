@@ -10,6 +10,7 @@ list, a table).
 import contextlib
 import dataclasses
 import io
+import os
 import typing
 
 import pytest
@@ -75,6 +76,10 @@ def other_cases(tmp) -> list[tuple[list[str], str]]:
     (tmp / "broken.toml").write_text("runs = ")
     (tmp / "synthetic.json").write_text('{"experiment": "synthetic"}')
     (tmp / "folder").mkdir()
+    (tmp / "latin1.toml").write_bytes(b'description = "caf\xe9"\n')
+    os.mkfifo(tmp / "fifo.json")
+    deep = "[" * 60_000 + "]" * 60_000
+    long_x0 = "[" + ",".join(["0.1"] * 40_000) + "]"
     axis = ", ".join(str(1e-4 * (i + 1)) for i in range(1000))
     (tmp / "huge.toml").write_text(f'[[experiment]]\nkind = "pendulum"\nruns = 1\n'
                                    f'grid = {{ "search.eta" = [{axis}], "search.r" = [{axis}] }}\n')
@@ -158,12 +163,46 @@ def other_cases(tmp) -> list[tuple[list[str], str]]:
         (["pendulum", "--plant", "cartpole-analytic", "--runs", "1", "--iterations", "1",
           "--rerun-connect", "not a url::", "--out", str(tmp / "out")], "not a URL"),
         (["nope"], "nope"),
+        # absurd sizes, refused from the cost model before any work (a run as --print-config)
+        (["pendulum", "--set", "runs=1000000", "--iterations", "1", "--out",
+          str(tmp / "out")], "GiB"),
+        (["benchmark", "--preset", "quick", "--set",
+          'methods=[{"name": "cma-es", "settings": {"popsize": 1000000000}}]',
+          "--out", str(tmp / "out")], "GiB"),
+        (["benchmark", "--preset", "quick", "--set",
+          'methods=[{"name": "random-search", "settings": {"candidates": 1000000000}}]',
+          "--out", str(tmp / "out")], "GiB"),
+        # settings that need the plant: the same refusal in a run and in --print-config
+        (["pendulum", "--set", "search.J=5", "--set", "search.orthogonal=true", "--out",
+          str(tmp / "out")], "search.J"),
+        (["pendulum", "--set", "search.J=5", "--set", "search.orthogonal=true",
+          "--print-config"], "search.J"),
+        (["benchmark", "--set", 'methods=[{"name": "zo", "settings": {"J": 9}}]',
+          "--print-config"], "settings.J"),
+        (["pendulum", "--set", "verdict.chunk_s=1e-9", "--print-config"], "chunk_s"),
+        (["pendulum", "--set", f"task.x0={long_x0}", "--print-config"], "task.x0"),
+        (["pendulum", "--set", "task.x0=[1e300,0,0,0]", "--print-config"], "task.x0"),
+        (["cost", "--K", "[[1,2,3,4]]", "--x0", "[1e300,0,0,0]"], "--x0"),
+        (["cost", "--K", deep], "--K"),
+        # readers: bounded, regular files only, one line naming the file
+        (["pendulum", "--config", "/dev/zero", "--print-config"], "/dev/zero"),
+        (["pendulum", "--config", str(tmp / "fifo.json"), "--print-config"], "fifo.json"),
+        (["sweep", "/dev/zero"], "/dev/zero"),
+        (["sweep", str(tmp / "latin1.toml")], "UTF-8"),
+        (["pendulum", "--set", f"seed={'7' * 5000}", "--print-config"], "seed"),
+        (["pendulum", "--set", f"task.x0={deep}", "--print-config"], "task.x0"),
+        (["pendulum", "--set", "seed=18446744073709551616", "--print-config"], "seed"),
+        (["pendulum", "--plant", "cartpole-analytic", "--runs", "1", "--iterations", "1",
+          "--rerun-connect", "x" * 5000, "--out", str(tmp / "out")], "rerun-connect"),
+        # nonsense that used to run
+        (["synthetic", "--set", "preset=nonexistent", "--print-config"], "nonexistent"),
+        (["mismatch", "--set", "factors=[]", "--print-config"], "factors"),
     ]
     return cases
 
 
-def test_at_least_three_hundred_cases(tmp_path):
-    assert len(numeric_cases()) + len(other_cases(tmp_path)) >= 300
+def test_at_least_nine_hundred_cases(tmp_path):
+    assert len(numeric_cases()) + len(other_cases(tmp_path)) >= 900
 
 
 @pytest.mark.parametrize("name", list(experiments.EXPERIMENTS))

@@ -100,3 +100,50 @@ def test_vector_env_equals_single_envs_step_for_step():
             terminated_somewhere |= te
         np.testing.assert_array_equal(obs_v, obs_s)
     assert terminated_somewhere
+
+
+def test_bad_actions_and_states_are_named_errors():
+    env = envs.TaskEnv("cartpole", horizon=5)
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros(1))  # before reset
+    for x0, what in (([0.1], "shape"), ([np.nan, 0, 0, 0], "finite"), (["a"] * 4, "numbers"),
+                     ([1e300, 0, 0, 0], "beyond")):
+        with pytest.raises(ValueError, match=f"options\\['x0'\\].*{what}"):
+            env.reset(options={"x0": x0})
+    env.reset()
+    for action, what in ((None, "None"), (np.zeros(2), "shape"), (np.array([np.nan]), "finite"),
+                         ("x", "numbers")):
+        with pytest.raises(ValueError, match=f"action.*{what}|{what}.*action"):
+            env.step(action)
+    for _ in range(5):
+        *_, term, trunc, _ = env.step(np.zeros(1))
+    assert trunc and not term
+    with pytest.raises(gym.error.ResetNeeded):  # after the episode ended
+        env.step(np.zeros(1))
+    vec = envs.TaskVectorEnv(3, "cartpole", horizon=5)
+    with pytest.raises(ValueError, match="shape"):
+        vec.reset(options={"x0": np.zeros((2, 4)) + 0.1})
+    vec.reset(options={"x0": np.full((3, 4), 0.1)})  # one state per copy is taken
+    with pytest.raises(ValueError, match="action must have shape \\(3, 1\\)"):
+        vec.step(np.zeros(3))
+
+
+def test_vector_env_with_per_copy_states_autoresets_as_sync_vector_env():
+    """A per-copy x0 at reset, then next-step autoresets: equal to SyncVectorEnv over single
+    environments (which reset to the card's x0 on autoreset: no options are passed then)."""
+    b, T = 3, 4
+    x0 = np.array([[0.1, 0.0, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0], [0.0, 0.0, 0.3, 0.0]])
+    vec = envs.TaskVectorEnv(b, "cartpole", horizon=T)
+    sync = gym.vector.SyncVectorEnv([lambda: envs.TaskEnv("cartpole", horizon=T)] * b)
+    obs_v, _ = vec.reset(options={"x0": x0})
+    sync.reset()  # SyncVectorEnv passes one options to all: each sub-env's x0 by hand
+    obs_s = np.stack([e.reset(options={"x0": x0[i]})[0] for i, e in enumerate(sync.envs)])
+    np.testing.assert_array_equal(obs_v, obs_s)
+    for t in range(3 * T):
+        act = np.full((b, 1), 0.01 * t)
+        ov, rv, tv, trv, _ = vec.step(act)
+        os_, rs, ts, trs, _ = sync.step(act)
+        np.testing.assert_array_equal(ov, os_)
+        np.testing.assert_array_equal(rv, rs)
+        np.testing.assert_array_equal(tv, ts)
+        np.testing.assert_array_equal(trv, trs)

@@ -299,3 +299,75 @@ def test_synthetic_recording(tmp_path):
     np.testing.assert_array_equal(its, np.arange(4))
     curve = np.array([np.nan if c is None else c for c in r["cost_curve"]])
     np.testing.assert_array_equal(cost[:, r["repeat"]], curve)
+
+
+def test_a_silent_listener_or_a_dead_port_is_refused_before_the_run(tmp_path, capsys):
+    """A socket that accepts connections and never answers (and a port nothing listens on):
+    one line, exit 2, nothing written, within the handshake's bound."""
+    import socket
+
+    from hybridpg_mj.cli import main
+
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()  # the kernel accepts; nobody answers
+        port = silent.getsockname()[1]
+        for argv in (["pendulum", "--plant", "cartpole-analytic", "--runs", "1",
+                      "--iterations", "1"], ["landscape", "--example", "1", "--quick"]):
+            out = tmp_path / argv[0]
+            assert main([*argv, "--quiet", "--rerun-connect", f"127.0.0.1:{port}", "--out",
+                         str(out)]) == 2
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1 and "no Rerun viewer or server answers" in err
+            assert not out.exists()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        dead = s.getsockname()[1]
+    assert main(["landscape", "--example", "1", "--quick", "--quiet", "--rerun-connect",
+                 f"127.0.0.1:{dead}", "--out", str(tmp_path / "l")]) == 2
+    assert "no Rerun viewer or server answers" in capsys.readouterr().err
+
+
+def test_the_served_viewer_listens_on_the_loopback_only_and_ends_with_the_run():
+    import socket
+
+    from hybridpg_mj.record.sinks import WebServer
+
+    ports = []
+    for _ in range(2):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    server = WebServer(*ports)
+    try:
+        listening = _listening()
+        for port in ports:
+            assert listening.get(port) == {"127.0.0.1"}, listening.get(port)
+    finally:
+        server.close()
+    assert not set(ports) & set(_listening())
+
+
+def _listening() -> dict[int, set[str]]:
+    """Port -> local addresses of every listening TCP socket (Linux's /proc/net/tcp{,6})."""
+    import ipaddress
+
+    out: dict[int, set[str]] = {}
+    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(name).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            if state != "0A":  # LISTEN
+                continue
+            addr, port = local.split(":")
+            raw = bytes.fromhex(addr)
+            if len(raw) == 4:
+                ip = str(ipaddress.IPv4Address(raw[::-1]))
+            else:
+                ip = str(ipaddress.IPv6Address(b"".join(raw[i:i + 4][::-1]
+                                                        for i in range(0, 16, 4))))
+            out.setdefault(int(port, 16), set()).add(ip)
+    return out

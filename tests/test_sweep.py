@@ -130,6 +130,33 @@ def test_thread_pool_gives_the_same_summary(tiny, tmp_path):
     assert _summary(out) == _summary(tiny.parent / "ref")
 
 
+def _children(pid: int, workers_only: bool = False) -> list[int]:
+    """The PIDs of the direct children of ``pid`` (Linux's /proc); ``workers_only``: those
+    that run a unit (multiprocessing's spawned workers, not its resource tracker)."""
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    out = []
+    for c in text.split():
+        try:
+            cmd = Path(f"/proc/{c}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if not workers_only or b"spawn_main" in cmd:
+            out.append(int(c))
+    return out
+
+
+def _wait_gone(pids: list[int], timeout_s: float = 60.0) -> None:
+    """Wait (polling, bounded) until none of ``pids`` exists."""
+    deadline = time.monotonic() + timeout_s
+    for pid in pids:
+        while Path(f"/proc/{pid}").exists():
+            assert time.monotonic() < deadline, f"process {pid} did not end"
+            time.sleep(0.05)
+
+
 def _run_in_subprocess(path: Path, out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "hybridpg_mj", "sweep", str(path), "--out",
                              str(out), "--quiet", *extra],
@@ -147,9 +174,10 @@ def test_sigkill_then_resume_gives_the_uninterrupted_summary(tiny, tmp_path, wor
             break
         time.sleep(0.01)
     assert proc.poll() is None, "the sweep ended before it could be killed"
+    workers = _children(proc.pid)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    time.sleep(1.2)  # orphaned pool workers notice their parent is gone
+    _wait_gone(workers)  # orphaned workers notice their parent is gone and exit
     finished = {p.name: p.stat().st_ino for p in units.glob("*.json")}
     assert 2 <= len(finished) < TINY_UNITS
     manifest = json.loads((out / "manifest.json").read_text())
@@ -188,6 +216,91 @@ def test_refuses_a_directory_it_did_not_write(tiny, tmp_path, capsys):
     assert main(["sweep", str(tiny), "--out", str(out), "--force"]) == 2
     assert "not written by hybridpg" in capsys.readouterr().err
     assert (out / "notes.txt").read_text() == "keep me"
+
+
+def test_force_keeps_a_users_file_in_a_sweep_and_in_a_run_directory(tiny, tmp_path, capsys):
+    import shutil
+
+    from hybridpg_mj.files.outdir import ResultsDir
+
+    out = tmp_path / "s"
+    shutil.copytree(tiny.parent / "ref", out)
+    (out / "notes.txt").write_text("mine\n")
+    assert main(["sweep", str(tiny), "--out", str(out), "--force", "--quiet"]) == 2
+    assert "notes.txt" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "mine\n"
+    run = tmp_path / "run"
+    with ResultsDir(run) as d:  # a pendulum-like results directory
+        d.json("summary.json", {})
+    (run / "notes.txt").write_text("mine\n")
+    assert main(["sweep", str(tiny), "--out", str(run), "--force", "--quiet"]) == 2
+    assert (run / "notes.txt").read_text() == "mine\n"
+
+
+def test_resume_refuses_a_units_link_and_keeps_a_users_temp_file(tiny, tmp_path, capsys):
+    import shutil
+
+    out, victim = tmp_path / "s", tmp_path / "victim"
+    shutil.copytree(tiny.parent / "ref", out)
+    victim.mkdir()
+    (victim / ".keep.tmp-1").write_text("mine\n")
+    shutil.rmtree(out / "units")
+    (out / "units").symlink_to(victim)
+    assert main(["sweep", str(tiny), "--out", str(out), "--resume", "--quiet"]) == 2
+    assert "symbolic link" in capsys.readouterr().err
+    assert [p.name for p in victim.iterdir()] == [".keep.tmp-1"]
+
+
+def test_plot_of_a_sweep_refuses_a_link_a_copy_and_a_held_lock(tiny, tmp_path, capsys):
+    import shutil
+
+    from hybridpg_mj.files.outdir import OutLock
+
+    out, victim = tmp_path / "s", tmp_path / "victim"
+    shutil.copytree(tiny.parent / "ref", out)
+    victim.mkdir()
+    (out / "figures").symlink_to(victim)
+    assert main(["plot", str(out)]) == 2
+    assert "symbolic link" in capsys.readouterr().err and list(victim.iterdir()) == []
+    (out / "figures").unlink()
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    shutil.copy(out / "manifest.json", copy / "manifest.json")  # no marker: not the tool's
+    assert main(["plot", str(copy)]) == 2
+    assert "not a results directory" in capsys.readouterr().err
+    assert sorted(p.name for p in copy.iterdir()) == ["manifest.json"]
+    lock = OutLock(out.resolve())
+    lock.acquire()  # a sweep still running into it
+    try:
+        assert main(["plot", str(out)]) == 2
+        assert "being written by another" in capsys.readouterr().err
+    finally:
+        lock.release()
+    assert main(["plot", str(out)]) == 0  # and with nothing in its way it draws
+    capsys.readouterr()
+    assert main(["sweep", str(tiny), "--out", str(out), "--force", "--quiet"]) == 0
+
+
+def test_a_killed_worker_fails_its_unit_and_the_sweep_goes_on(tiny, tmp_path):
+    """SIGKILL of a worker (as the OOM killer would): its unit is failed with the reason,
+    the others finish, the lock is released, exit status 3; --resume runs it again."""
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "hybridpg_mj", "sweep", str(tiny), "--out",
+                             str(out), "--quiet", "--workers", "2"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "units").is_dir() or len(_children(proc.pid, True)) < 2:
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    os.kill(_children(proc.pid, True)[0], signal.SIGKILL)
+    err = proc.communicate(timeout=300)[1]
+    assert proc.returncode == 3, err
+    summary = json.loads((out / "summary.json").read_text())
+    failed = [p for p in summary["points"] if p["error"] is not None]
+    assert len(failed) == 1 and "killed by SIGKILL" in failed[0]["error"]
+    assert failed[0]["unit"] in err and not (tmp_path / ".s.lock").exists()
+    assert main(["sweep", str(tiny), "--out", str(out), "--resume", "--quiet"]) == 0
+    assert _summary(out) == _summary(tiny.parent / "ref")
 
 
 def test_ray_missing_is_one_line_naming_the_extra(tiny, tmp_path, capsys, monkeypatch):

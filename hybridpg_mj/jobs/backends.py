@@ -111,9 +111,14 @@ class _Worker:
         child.close()
         self.unit: Unit | None = None
 
-    def give(self, item: tuple[Unit, int | None]) -> None:
+    def give(self, item: tuple[Unit, int | None]) -> bool:
+        """Send the worker a unit; ``False`` if it is already dead (it never got it)."""
+        try:
+            self.conn.send(item)
+        except OSError:
+            return False
         self.unit = item[0]
-        self.conn.send(item)
+        return True
 
     def stop(self) -> None:
         try:
@@ -159,36 +164,42 @@ class LocalBackend:
         ctx = multiprocessing.get_context("spawn")
         queue = deque(items)
         pool = [_Worker(ctx) for _ in range(min(self.workers, len(items)))]
+
+        def assign(k: int) -> None:
+            """Give worker ``k`` the next unit (a fresh worker if it died idle)."""
+            while queue:
+                if pool[k].give(queue[0]):
+                    queue.popleft()
+                    return
+                pool[k].kill()
+                pool[k] = _Worker(ctx)
+
         try:
-            for w in pool:
-                w.give(queue.popleft())
+            for k in range(len(pool)):
+                assign(k)
             while any(w.unit is not None for w in pool):
                 busy = [w for w in pool if w.unit is not None]
                 wait([w.conn for w in busy] + [w.proc.sentinel for w in busy])
                 for k, w in enumerate(pool):
                     if w.unit is None:
                         continue
-                    unit = w.unit
+                    unit, uid = w.unit, None
                     if w.conn.poll():
                         try:
                             uid, result = w.conn.recv()
                         except (EOFError, OSError):
-                            uid, result = None, None
-                        if uid is not None:
-                            assert uid == unit.id
-                            w.unit = None
-                            yield unit, result
-                            if queue:
-                                w.give(queue.popleft())
-                            continue
-                    if w.proc.is_alive():
-                        continue
-                    w.kill()  # dead: its unit failed; a fresh worker takes the queue
-                    yield unit, died(unit, _how(w.proc.exitcode))
-                    pool[k] = _Worker(ctx) if queue else w
-                    pool[k].unit = None
-                    if queue:
-                        pool[k].give(queue.popleft())
+                            uid = None
+                    if uid is not None:
+                        assert uid == unit.id
+                        w.unit = None
+                        yield unit, result
+                        assign(k)
+                    elif not w.proc.is_alive():  # dead: its unit failed, a fresh worker goes on
+                        w.kill()
+                        yield unit, died(unit, _how(w.proc.exitcode))
+                        pool[k] = _Worker(ctx) if queue else w
+                        pool[k].unit = None
+                        assign(k)
             for w in pool:
                 w.stop()
             for w in pool:
