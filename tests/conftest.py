@@ -18,6 +18,15 @@ if _worker.startswith("gw") and hasattr(os, "sched_setaffinity"):
     if len(_cores) > 1:
         os.sched_setaffinity(0, {_cores[int(_worker[2:]) % len(_cores)]})
 
+# the reference optima K* kept between runs: in a directory of this test session only (shared
+# by the xdist workers and the subprocesses they start), never in the user's cache
+if "HYBRIDPG_CACHE_DIR" not in os.environ:
+    import tempfile
+
+    _run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or str(os.getpid())
+    os.environ["HYBRIDPG_CACHE_DIR"] = os.path.join(tempfile.gettempdir(),
+                                                    f"hybridpg-test-cache-{_run}")
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 

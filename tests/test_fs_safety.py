@@ -13,6 +13,10 @@ from hybridpg_mj.files.outdir import MARKER, ResultsDir, check_out_dir, release_
 
 LANDSCAPE = [sys.executable, "-m", "hybridpg_mj", "landscape", "--example", "1", "--quick",
              "--quiet"]
+TINY = ["pendulum", "--plant", "cartpole-analytic", "--runs", "1", "--iterations", "1",
+        "--set", "init_batch=256", "--set", "verdict.horizon_s=20", "--set",
+        "verdict.max_horizon_s=20", "--quiet"]
+"""A run of a few seconds with figures (the analytic plant, a short horizon)."""
 
 
 def test_a_planted_lock_link_is_refused_and_its_target_untouched(tmp_path):
@@ -28,10 +32,10 @@ def test_a_planted_lock_link_is_refused_and_its_target_untouched(tmp_path):
 
 def test_plot_replaces_a_planted_figure_link_instead_of_writing_through_it(tmp_path):
     out = tmp_path / "out"
-    subprocess.run([*LANDSCAPE, "--out", str(out)], check=True)
+    subprocess.run([sys.executable, "-m", "hybridpg_mj", *TINY, "--out", str(out)], check=True)
     victim = tmp_path / "victim.png"
     victim.write_text("keep me\n")
-    figure = out / "fig1_example1_cost.png"
+    figure = out / "fig4a_learning_curves.png"
     figure.unlink()
     figure.symlink_to(victim)
     p = subprocess.run([sys.executable, "-m", "hybridpg_mj", "plot", str(out)],
@@ -185,7 +189,7 @@ def test_a_signal_after_the_swap_reports_the_results_written(tmp_path, monkeypat
         return done
 
     monkeypatch.setattr(outdir, "_exchange", exchange_then_ctrl_c)
-    argv = ["landscape", "--example", "1", "--quick", "--quiet", "--out", str(out)]
+    argv = [*TINY, "--out", str(out)]
     assert main(argv) == 0  # first run: nothing to swap with
     assert main([*argv, "--force"]) == 0
     err = capsys.readouterr().err

@@ -35,6 +35,9 @@ def register(sub, name: str, help: str) -> None:
     g.add_argument("--force", action="store_true",
                    help="replace --out if it holds results this tool wrote")
     g.add_argument("--quiet", action="store_true", help="no progress, no table")
+    g.add_argument("--no-cache", action="store_true",
+                   help="compute the reference optimum K* afresh, without the user's cache "
+                        "(~/.cache/hybridpg_mj; HYBRIDPG_CACHE_DIR to move it)")
     if exp.recordable:
         flags.add_rerun_flags(p)
     p.set_defaults(func=lambda args: cmd_experiment(name, args))
@@ -77,7 +80,8 @@ def cmd_experiment(name: str, args: argparse.Namespace) -> int:
         outcome = run_experiment(exp, config, out, force=args.force, progress=progress,
                                  rerun=args if exp.recordable else None,
                                  companion=bool(getattr(args, "companion", False)),
-                                 shortcuts=shortcuts, on_web_url=show_url)
+                                 shortcuts=shortcuts, on_web_url=show_url,
+                                 cache=not args.no_cache)
     finally:
         progress.close()
     if not args.quiet:

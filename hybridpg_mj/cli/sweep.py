@@ -37,6 +37,8 @@ def register(sub, name: str, help: str) -> None:
     p.add_argument("--ray-address", default=None, metavar="ADDR",
                    help="join this Ray cluster (default: start a local Ray instance)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+    p.add_argument("--no-cache", action="store_true",
+                   help="units compute their reference optima afresh (no user cache)")
     p.set_defaults(func=cmd_sweep)
 
 
@@ -66,7 +68,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(f"resuming {d.out}: {len(d.done)} of {len(plan.units)} units done, "
                   f"{len(todo)} to run", file=sys.stderr)
         backend = backends.make_backend(args.backend, args.workers, args.local_pool,
-                                        args.unit_threads, args.ray_address)
+                                        args.unit_threads, args.ray_address,
+                                        cache=not args.no_cache)
         progress = UnitProgress(len(plan.units), len(d.done), args.quiet,
                                 f"sweep {args.file.stem}")
         t0 = time.perf_counter()

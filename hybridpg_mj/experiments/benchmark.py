@@ -28,6 +28,7 @@ is :mod:`hybridpg_mj.methods.runs`.)
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,7 +40,12 @@ from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import linearize
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments import pendulum
-from hybridpg_mj.experiments.common import ROW_BYTES, check_footprint
+from hybridpg_mj.experiments.common import (
+    ROW_BYTES,
+    check_footprint,
+    optimum_key,
+    remembered_optimum,
+)
 from hybridpg_mj.experiments.outcomes import (
     bootstrap_median,
     median,
@@ -303,7 +309,10 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable | None = None
         c_lin = float(exact(k_lin[None])[0])
         if not np.isfinite(c_lin):
             raise InputError(f"K_lin does not stabilise {task} from its x0")
-        optimum = multistart(exact, k_lin, tc.k_star_scales)
+        optimum, _ = remembered_optimum(optimum_key(plant, problem, k_lin, tc.k_star_scales,
+                                                    False),
+                                        functools.partial(multistart, exact, k_lin,
+                                                          tc.k_star_scales))
         starts = start_gains(config, tc, problem, tk, k_lin)
         labels = np.array([s for s in config.starts for _ in config.seeds
                            for _ in range(config.runs)])

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import contextvars
+import hashlib
+import json
 import math
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.jsonio import jsonable
 
 METHODS = ("hybrid", "model_free")
 """The two methods of every experiment: ``K_0 = K_lin`` and a model-free start."""
@@ -134,3 +140,67 @@ def quantile(values: np.ndarray, q: float) -> float:
     if values.size == 0:
         return float("nan")
     return float(np.quantile(values, q, method="inverted_cdf"))
+
+
+# ----------------------------------------------------------------------------- K* memo
+
+
+class Memo(Protocol):
+    """Where a computed reference optimum is kept between runs (the jobs hand one in: the
+    user's cache directory, :mod:`hybridpg_mj.files.cache`)."""
+
+    def get(self, key: str) -> dict | None: ...
+
+    def put(self, key: str, value: dict) -> None: ...
+
+
+OPTIMUM_MEMO: contextvars.ContextVar[Memo | None] = contextvars.ContextVar("optimum_memo",
+                                                                            default=None)
+"""The memo of :func:`remembered_optimum` for the current job (None: compute every time)."""
+
+
+def optimum_key(plant, problem, K0: np.ndarray, scales, always: bool) -> dict:
+    """What determines ``multistart`` of the exact cost of ``problem`` from ``K0``: the plant
+    (its description and its linearisation and remainder bound, which pin the physics), the
+    task (Q, R, the initial states), the verdict, the start and the multistart's settings."""
+    m = problem.model
+    describe = {k: v for k, v in plant.describe().items() if k != "mjcf_path"}
+    return {"plant": type(plant).__name__, "describe": describe,
+            "model_file": getattr(plant, "model_sha256", None),
+            "A": m.A.tolist(), "B": m.B.tolist(), "gamma": m.gamma.tolist(),
+            "Q": np.asarray(problem.Q).tolist(), "R": np.asarray(problem.R).tolist(),
+            "x0s": np.asarray(problem.x0s).tolist(),
+            "verdict": {k: getattr(problem.verdict, k) for k in (
+                "horizon_s", "max_horizon_s", "chunk_s", "min_contraction", "bound",
+                "safety")},
+            "K0": np.asarray(K0, float).tolist(), "scales": [float(s) for s in scales],
+            "always": bool(always)}
+
+
+def remembered_optimum(what: dict, compute: Callable[[], Any]) -> tuple[Any, bool]:
+    """``(compute(), False)``, or the optimum the current memo holds for ``what`` and
+    ``True``; a computed one is put in the memo.  The optimum is stored whole (every float
+    exactly), so a run from the memo writes the same bytes as one that computed it."""
+    from hybridpg_mj.search.reference import Optimum
+
+    memo = OPTIMUM_MEMO.get()
+    key = hashlib.sha256(json.dumps(jsonable(what), sort_keys=True,
+                                    separators=(",", ":")).encode()).hexdigest()
+    if memo is not None:
+        hit = memo.get(key)
+        try:
+            if hit is not None:
+                return Optimum(K=np.array(hit["K"], dtype=float), cost=float(hit["cost"]),
+                               grad_norm=float("nan" if hit["grad_norm"] is None
+                                               else hit["grad_norm"]),
+                               iterations=int(hit["iterations"]), message=str(hit["message"]),
+                               converged=bool(hit["converged"]), start=str(hit["start"])), True
+        except (KeyError, TypeError, ValueError):
+            pass  # not a record of ours: computed again and replaced
+    o = compute()
+    if memo is not None:
+        memo.put(key, {"K": o.K.tolist(), "cost": o.cost,
+                       "grad_norm": o.grad_norm if math.isfinite(o.grad_norm) else None,
+                       "iterations": o.iterations, "message": o.message,
+                       "converged": o.converged, "start": o.start})
+    return o, False

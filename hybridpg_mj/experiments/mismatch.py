@@ -39,7 +39,9 @@ from hybridpg_mj.experiments.common import (
     check_footprint,
     estimated_steps,
     history_bytes,
+    optimum_key,
     quantile,
+    remembered_optimum,
     search_rows,
 )
 from hybridpg_mj.experiments.pendulum import run_generator
@@ -185,8 +187,10 @@ def run_mismatch(config: MismatchConfig,
     c_fd = float(verdict(k_fd[None])[0][0])
     if not np.isfinite(c_fd):
         raise InputError(f"K_lin does not stabilise the plant from x0 = {tk.x0.tolist()}")
-    optimum = multistart(lambda K: verdict(K)[0], k_fd, config.k_star_scales,
-                         always=config.k_star_always)
+    optimum, _ = remembered_optimum(
+        optimum_key(plant, judge_problem, k_fd, config.k_star_scales, config.k_star_always),
+        lambda: multistart(lambda K: verdict(K)[0], k_fd, config.k_star_scales,
+                           always=config.k_star_always))
 
     def nominal_gain(parameter: str, factor: float) -> np.ndarray | None:
         err = ModelError(**{parameter: factor})

@@ -50,7 +50,9 @@ from hybridpg_mj.experiments.common import (
     estimated_steps,
     history_bytes,
     improvement,
+    optimum_key,
     quantile,
+    remembered_optimum,
     search_rows,
     timing_record,
     versions,
@@ -232,8 +234,10 @@ def run_pendulum(
     if not np.isfinite(c_lin):
         raise InputError(f"K_lin does not stabilise {name} from x0 = {tk.x0.tolist()} "
                          f"(set task.x0 closer to the equilibrium)")
-    optimum = multistart(exact, k_lin if config.linear_model == "fd" else k_fd,
-                         config.k_star_scales, always=config.k_star_always)
+    start = k_lin if config.linear_model == "fd" else k_fd
+    optimum, _ = remembered_optimum(
+        optimum_key(plant, problem, start, config.k_star_scales, config.k_star_always),
+        lambda: multistart(exact, start, config.k_star_scales, always=config.k_star_always))
     t_ref = time.perf_counter()
 
     K_mf, draws, accepted = [], 0, 0

@@ -40,10 +40,13 @@ def require_ray():
 
 
 def make_backend(name: str, workers: int | None, pool: str, unit_threads: int | None,
-                 ray_address: str | None):
-    if name == "ray":
-        return RayBackend(workers, unit_threads, ray_address)
-    return LocalBackend(workers, pool, unit_threads)
+                 ray_address: str | None, cache: bool = True):
+    """The backend ``name``; ``cache``: units keep and reuse reference optima
+    (:mod:`hybridpg_mj.files.cache`)."""
+    backend = (RayBackend(workers, unit_threads, ray_address) if name == "ray"
+               else LocalBackend(workers, pool, unit_threads))
+    backend.cache = cache
+    return backend
 
 
 def _cores() -> int:
@@ -53,9 +56,9 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _run_one(item: tuple[Unit, int | None]) -> tuple[str, dict]:
-    unit, threads = item
-    return unit.id, execute_unit(unit.kind, unit.config, threads)
+def _run_one(item: tuple[Unit, int | None, bool]) -> tuple[str, dict]:
+    unit, threads, cache = item
+    return unit.id, execute_unit(unit.kind, unit.config, threads, cache=cache)
 
 
 def _watch_parent() -> None:
@@ -135,6 +138,8 @@ class _Worker:
 
 
 class LocalBackend:
+    cache = True
+
     def __init__(self, workers: int | None, pool: str, unit_threads: int | None):
         self.workers = workers or _cores()
         self.pool = pool
@@ -145,7 +150,7 @@ class LocalBackend:
 
     def run(self, units: list[Unit]) -> Iterator[tuple[Unit, dict]]:
         by_id = {u.id: u for u in units}
-        items = [(u, self.threads) for u in units]
+        items = [(u, self.threads, self.cache) for u in units]
         if not units:
             return
         if self.pool == "thread":
@@ -227,6 +232,8 @@ class LocalBackend:
 
 
 class RayBackend:
+    cache = True
+
     def __init__(self, workers: int | None, unit_threads: int | None, address: str | None):
         self.ray = require_ray()
         self.workers = workers
@@ -258,7 +265,7 @@ class RayBackend:
         self.startup_s = time.perf_counter() - t0
         try:
             task = ray.remote(num_cpus=self.threads, max_retries=0)(_run_one)
-            pending = {task.remote((u, self.threads)): u for u in units}
+            pending = {task.remote((u, self.threads, self.cache)): u for u in units}
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 for ref in ready:

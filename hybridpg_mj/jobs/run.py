@@ -19,6 +19,7 @@ from hybridpg_mj import experiments, report
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.protocol import Experiment, config_document
 from hybridpg_mj.files.outdir import ResultsDir, check_out_dir
+from hybridpg_mj.jobs.memo import optimum_memo
 
 
 class CallbackList:
@@ -53,12 +54,14 @@ def notice(line: str) -> None:
 def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = False,
                    progress: Callable[[Any], None] | None = None, rerun: Any = None,
                    companion: bool = False, shortcuts: Mapping[str, Any] | None = None,
-                   on_web_url: Callable[[str], None] | None = None) -> RunOutcome:
+                   on_web_url: Callable[[str], None] | None = None,
+                   cache: bool = True) -> RunOutcome:
     """Run ``config`` of ``exp`` into ``out``; returns the summaries.
 
     ``rerun``: an object with ``rerun``, ``rerun_connect``, ``rerun_serve`` attributes (the
     recording flags) or None; ``companion``: also run ``exp.companion``; ``shortcuts``: the
-    flags the user gave (the companion's config may depend on them).
+    flags the user gave (the companion's config may depend on them); ``cache``: keep and
+    reuse reference optima in the user's cache (:mod:`hybridpg_mj.files.cache`).
     """
     check_out_dir(out, force)
     wants_recording = rerun is not None and (
@@ -89,8 +92,9 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
                 on_web_url(recorder.web_url)
         for line in (exp.notices(config) if exp.notices is not None else ()):
             notice(line)
-        res = exp.run(config, CallbackList([progress, recorder]))
-        side_res = side[0].run(side[1], None) if side is not None else None
+        with optimum_memo(cache):  # K* kept between runs in the user's cache
+            res = exp.run(config, CallbackList([progress, recorder]))
+            side_res = side[0].run(side[1], None) if side is not None else None
         from hybridpg_mj.interrupts import deferred
 
         with deferred():  # a signal while the files are written is delivered after them

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from hybridpg_mj import experiments
 from hybridpg_mj.config import from_dict
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.jobs.memo import optimum_memo
 from hybridpg_mj.jsonio import jsonable
 
 
@@ -34,7 +35,7 @@ class Unit:
 
 
 
-def execute_unit(kind: str, config: dict, threads: int | None) -> dict:
+def execute_unit(kind: str, config: dict, threads: int | None, cache: bool = True) -> dict:
     """Run one unit (in a worker) and return its JSON-ready record.
 
     ``threads`` sets the rollout threads where the config leaves them to the machine (None);
@@ -47,7 +48,8 @@ def execute_unit(kind: str, config: dict, threads: int | None) -> dict:
     cfg = from_dict(exp.config_type, data)
     t0 = time.perf_counter()
     try:
-        res = exp.run(cfg, None)
+        with optimum_memo(cache):
+            res = exp.run(cfg, None)
         summary, error = jsonable(exp.summarise(res)), None
         samples, eval_samples = exp.sweep.samples(res)
     except InputError as err:

@@ -31,6 +31,7 @@ input the plant received.  Joint ranges are MuJoCo's own limit constraints.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import importlib.resources
 import os
 from collections.abc import Callable, Iterator
@@ -310,6 +311,9 @@ class MujocoPlant(Plant):
         # in one line, in the order the model is read)
         self.name = name
         self.path = Path(path)
+        self.model_sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest() \
+            if self.path.is_file() else None
+        """sha256 of the MJCF file (what a cached ``K*`` of this plant is keyed by)."""
         self.model = m = load_model(path)
         where = str(self.path.name)
         self.notices: list[str] = []
