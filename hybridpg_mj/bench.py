@@ -1,9 +1,11 @@
 """Throughput of the rollout engine against MuJoCo's own limits, measured side by side.
 
-Four rates on one model, batch and thread count, in env-steps per second:
+Five rates on one model, batch and thread count, in env-steps per second:
 
-* ``engine``: :func:`hybridpg_mj.rollout.evaluate`, closed loop (feedback in numpy
-  between ``mujoco.batch`` steps);
+* ``engine``: :func:`hybridpg_mj.rollout.evaluate`, closed loop as it runs: the feedback
+  inside MuJoCo's loop (:mod:`hybridpg_mj.plants.native`), or the numpy loop where that is
+  not available (``engine_path`` says which);
+* ``numpy_engine``: the same with the feedback in numpy between ``mujoco.batch`` steps;
 * ``open_loop``: ``mujoco.rollout`` with a fixed control sequence, the C limit;
 * ``step_loop``: the same fixed controls written into a ``mujoco.batch.Batch`` and stepped
   one call per step from Python, with no feedback: the limit of any closed loop that, like
@@ -23,8 +25,14 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from hybridpg_mj.plants import MujocoPlant
+from hybridpg_mj.plants import MujocoPlant, native
 from hybridpg_mj.rollout import evaluate
+
+
+def engine_path() -> str:
+    """``"native"`` (the feedback inside MuJoCo's loop) or ``"numpy: <why>"``."""
+    why = native.status()
+    return "native" if why is None else f"numpy: {why}"
 
 
 def python_loop_rollout(
@@ -146,14 +154,20 @@ def run_bench(
     m = plant.model
     initial, control, datas = _open_loop_inputs(plant, batch, steps, threads, rng)
 
-    engine = open_loop = stepped = 0.0
+    engine = numpy_engine = open_loop = stepped = 0.0
     evaluate(plant, K, x0, 10, Q, R, threads=threads)  # builds and warms the batch
+    with native.numpy_loop():
+        evaluate(plant, K, x0, 10, Q, R, threads=threads)
     with mj_rollout.Rollout(nthread=threads) as roll:
         roll.rollout(m, datas, initial, control[:, :10])  # warms the pool
         for _ in range(repeats):
             t0 = time.perf_counter()
             evaluate(plant, K, x0, steps, Q, R, threads=threads)
             engine = max(engine, batch * steps / (time.perf_counter() - t0))
+            with native.numpy_loop():
+                t0 = time.perf_counter()
+                evaluate(plant, K, x0, steps, Q, R, threads=threads)
+                numpy_engine = max(numpy_engine, batch * steps / (time.perf_counter() - t0))
             t0 = time.perf_counter()
             roll.rollout(m, datas, initial, control)
             open_loop = max(open_loop, batch * steps / (time.perf_counter() - t0))
@@ -163,11 +177,15 @@ def run_bench(
     python_loop_rollout(plant, K, x0, steps, Q, R)
     python_loop = batch * steps / (time.perf_counter() - t0)
     return {
+        "engine_path": engine_path(),
         "engine_steps_per_s": engine,
+        "numpy_engine_steps_per_s": numpy_engine,
         "open_loop_steps_per_s": open_loop,
         "python_loop_steps_per_s": python_loop,
         "step_loop_steps_per_s": stepped,
         "ratio_vs_open_loop": engine / open_loop,
+        "ratio_numpy_engine_vs_open_loop": numpy_engine / open_loop,
+        "ratio_vs_numpy_engine": engine / numpy_engine,
         "ratio_step_loop_vs_open_loop": stepped / open_loop,
         "ratio_vs_step_loop": engine / stepped,
         "ratio_vs_python_loop": engine / python_loop,

@@ -141,6 +141,9 @@ class ClosedLoop:
         self._limits = plant.input_limits  # u is clipped to the applied input's box
         self._acc_x = np.zeros((self.b, self.n))  # Σ_t x_t ⊙ (Q x_t), summed over columns later
         self._acc_u = np.zeros((self.b, self.p))
+        table = getattr(self.sim, "feedback_table", None)
+        self._table = table(np.asarray(Q, float), np.asarray(R, float)) if table else None
+        """The native feedback's table (MuJoCo plants), or None: the numpy loop."""
 
     @classmethod
     def empty(cls, plant: Plant, b: int, Q: np.ndarray, R: np.ndarray, *,
@@ -210,6 +213,8 @@ class ClosedLoop:
         k = sel.size
         adds = np.broadcast_to(np.asarray(accumulate, dtype=bool), (b,))[sel]
         adds_last = adds & np.broadcast_to(np.asarray(final_term, dtype=bool), (b,))[sel]
+        if self._table is not None and not trajectories and native_ready():
+            return self._run_native(steps, sel, adds, adds_last)
         # the chosen rows' own copies, written back at the end
         alive, x, bound = self.alive[sel], self.x[sel], self._bound[sel]
         acc_x, acc_u = self._acc_x[sel], self._acc_u[sel]
@@ -287,6 +292,57 @@ class ClosedLoop:
         X_b, U_b = np.zeros((b, steps + 1, n)), np.zeros((b, steps + 1, p))
         X_b[sel], U_b[sel] = X_all, U_all
         return X_b, U_b
+
+
+    def _run_native(self, steps: int, sel: np.ndarray, adds: np.ndarray,
+                    adds_last: np.ndarray) -> None:
+        """:meth:`run` with the feedback inside MuJoCo's loop (the simulator's
+        ``feedback``): the same arithmetic in the same order, so the same numbers.  The
+        call advances the live rows ``steps`` control steps (a row that leaves its bound
+        stops there); the last state's bound, its stage cost (``final_term``) and the
+        parking of diverged rows are done here, as the numpy loop does them."""
+        alive, bound = self.alive[sel], self._bound[sel]
+        acc_x, acc_u = self._acc_x[sel], self._acc_u[sel]
+        live = np.flatnonzero(alive)
+        if steps > 0 and live.size:
+            K = np.stack([c[sel[live]] for c in self._cols], axis=2)  # (m, p, n)
+            gone, count, ax, au = self.sim.feedback(
+                self._table, sel[live], steps, self.x[sel[live]], K, bound[live],
+                adds[live], acc_x[live], acc_u[live])
+            acc_x[live], acc_u[live] = ax, au
+            self.t[sel[live]] += count
+            self.simulated += int(count.sum())
+            self.calls += steps
+            alive[live[gone]] = False
+        with np.errstate(over="ignore", invalid="ignore"):
+            x = self.sim.state_rows(sel)
+            ok = np.abs(x).max(axis=1) <= bound  # the last state: False for NaN too
+            newly = alive & ~ok
+            alive &= ok
+            if (~alive).any():
+                self.sim.park(sel[~alive & self.alive[sel]])
+                x[~alive] = 0.0
+            last = alive & adds_last
+            if last.any():  # the final stage cost, the numpy loop's arithmetic
+                u = self._cols[0][sel] * x[:, :1]
+                for j in range(1, self.n):
+                    u += self._cols[j][sel] * x[:, j : j + 1]
+                np.negative(u, out=u)
+                if self._limits is not None:
+                    np.clip(u, self._limits[0], self._limits[1], out=u)
+                where = None if last.all() else last[:, None]
+                self._q(x, acc_x, where)
+                self._r(u, acc_u, where)
+        del newly
+        self.alive[sel], self.x[sel] = alive, x
+        self._acc_x[sel], self._acc_u[sel] = acc_x, acc_u
+
+
+def native_ready() -> bool:
+    """Whether the native feedback runs (:func:`hybridpg_mj.plants.native.status`)."""
+    from hybridpg_mj.plants import native
+
+    return native.status() is None
 
 
 # ----------------------------------------------------------------------------- jobs

@@ -109,10 +109,15 @@ def test_bench_contract(capsys):
                        "--json")
     obj = json.loads(out)
     assert code == 0
-    assert set(obj) == {"engine_steps_per_s", "open_loop_steps_per_s", "python_loop_steps_per_s",
+    assert set(obj) == {"engine_path", "engine_steps_per_s", "numpy_engine_steps_per_s",
+                        "open_loop_steps_per_s", "python_loop_steps_per_s",
                         "step_loop_steps_per_s", "ratio_vs_open_loop",
+                        "ratio_numpy_engine_vs_open_loop", "ratio_vs_numpy_engine",
                         "ratio_step_loop_vs_open_loop", "ratio_vs_step_loop",
                         "ratio_vs_python_loop", "batch", "steps", "threads"}
+    assert obj["engine_path"] == "native"  # numba is a dependency: the native path runs
+    assert obj["ratio_vs_numpy_engine"] == (obj["engine_steps_per_s"]
+                                            / obj["numpy_engine_steps_per_s"])
     assert min(obj["engine_steps_per_s"], obj["open_loop_steps_per_s"],
                obj["python_loop_steps_per_s"], obj["step_loop_steps_per_s"]) > 0
     assert obj["ratio_vs_step_loop"] == obj["engine_steps_per_s"] / obj["step_loop_steps_per_s"]

@@ -38,8 +38,20 @@ def test_the_loop_counts_its_simulator_calls_and_rows(setup):
     """``calls`` and ``simulated`` equal what a counting wrapper of the simulator's
     ``step_rows`` sees, for a subset of rows and after a row diverged (and stopped being
     stepped); the inputs it is given are those of the stepped rows only."""
+    from hybridpg_mj.plants import native
+
     plant, Q, R, K, _ = setup
     gains = K[None] * np.array([1.0, -3.0, 0.7])[:, None, None]  # -3 K_lin diverges
+    with native.numpy_loop():  # the loop that calls step_rows once per step
+        counted = _counted_loop(plant, gains, Q, R)
+    inside = ClosedLoop(plant, gains, X0, Q, R, threads=1, bound=1e2)  # MuJoCo's own loop
+    inside.run(50, np.array([True, False, True]))
+    inside.run(400)
+    assert (inside.calls, inside.simulated) == (counted.calls, counted.simulated)
+    np.testing.assert_array_equal(inside.t, counted.t)
+
+
+def _counted_loop(plant, gains, Q, R) -> ClosedLoop:
     loop = ClosedLoop(plant, gains, X0, Q, R, threads=1, bound=1e2)
     seen = {"calls": 0, "rows": 0}
     step = loop.sim.step_rows
@@ -58,6 +70,7 @@ def test_the_loop_counts_its_simulator_calls_and_rows(setup):
     assert loop.diverged[1] and not loop.diverged[[0, 2]].any()
     assert (loop.calls, loop.simulated) == (seen["calls"], seen["rows"])
     assert loop.calls == 450 and loop.simulated < 2 * 50 + 3 * 400
+    return loop
 
 
 def test_jobs_sharing_a_reused_batch_equal_each_alone(setup):

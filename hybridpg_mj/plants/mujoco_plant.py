@@ -42,7 +42,9 @@ import mujoco.batch
 import numpy as np
 
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.plants import native
 from hybridpg_mj.plants.base import Plant, Simulator
+from hybridpg_mj.plants.native_layout import block_length
 
 INTEGRATORS = ("Euler", "implicit", "implicitfast")
 """Integrators ``mjd_transitionFD`` supports."""
@@ -59,13 +61,24 @@ def model_path(filename: str) -> Path:
     return Path(str(importlib.resources.files("hybridpg_mj.models") / filename))
 
 
-def load_model(path: str | Path) -> mujoco.MjModel:
-    """Compile an MJCF file; a missing or malformed file raises :class:`InputError`."""
+def load_model(path: str | Path, user_data: bool = False) -> mujoco.MjModel:
+    """Compile an MJCF file; a missing or malformed file raises :class:`InputError`.
+
+    ``user_data``: room at the end of ``mjData.userdata`` for the native feedback
+    (:func:`hybridpg_mj.plants.native.block_length` of every degree of freedom and actuator;
+    the model's own user data is kept before it), through ``mujoco.MjSpec`` (the same
+    compiler: the same physics)."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"MJCF file not found: {path}")
     try:
-        model = mujoco.MjModel.from_xml_path(str(path))
+        if user_data:
+            spec = mujoco.MjSpec.from_file(str(path))
+            probe = spec.compile()
+            spec.nuserdata = probe.nuserdata + block_length(2 * probe.nv, probe.nu)
+            model = spec.compile()
+        else:
+            model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as err:  # MuJoCo's parse and compile errors
         message = " ".join(str(err).split())
         raise InputError(f"MJCF file {path} does not compile: {message}") from None
@@ -184,6 +197,7 @@ class MujocoSimulator(Simulator):
         self._qpos = self._sim.bind("qpos")
         self._qvel = self._sim.bind("qvel")
         self._ctrl = self._sim.bind("ctrl")
+        self._userdata = self._sim.bind("userdata")
         # columns of our x = [qpos, qvel] in the batch's state rows, so one take() reads x
         state_ptr = self._sim.state.__array_interface__["data"][0]
         qpos_col = (self._qpos.__array_interface__["data"][0] - state_ptr) // 8
@@ -258,12 +272,59 @@ class MujocoSimulator(Simulator):
             at = (rows,) if self._all_ctrl else np.ix_(rows, self._plant.ctrl_ids)
         self._ctrl[at] = U
         try:
-            self._sim.step(rows, nstep=self._plant.frame_skip)
+            with native.LOCK:  # never while the native callback is installed
+                self._sim.step(rows, nstep=self._plant.frame_skip)
         except mujoco.batch.SimulationError as err:  # those simulations kept their state
             self._errors[err.ids] = True
 
     def step(self, U: np.ndarray, rows: np.ndarray | None = None) -> None:
         self.step_rows(U if rows is None else np.asarray(U)[rows], rows)
+
+    # ------------------------------------------------------------- native feedback
+    def feedback_table(self, Q: np.ndarray, R: np.ndarray) -> np.ndarray | None:
+        """The native callback's table for this plant and the weights ``Q, R`` (None:
+        the native feedback is not available, :func:`~hybridpg_mj.plants.native.status`)."""
+        if native.status() is not None:
+            return None
+        p = self._plant
+        lo, hi = p.input_limits if p.input_limits is not None else (
+            np.full(p.p, -np.inf), np.full(p.p, np.inf))
+        return native.table(p.qpos_ids, p.qvel_ids, p.ctrl_ids, p.qpos_eq[p.qpos_ids],
+                            p.ctrl_eq[p.ctrl_ids], lo, hi, p.frame_skip, Q, R)
+
+    def feedback(self, table: np.ndarray, rows: np.ndarray, steps: int, x: np.ndarray,
+                 K: np.ndarray, bound: np.ndarray, accumulate: np.ndarray, acc_x: np.ndarray,
+                 acc_u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``steps`` control steps of ``u = -K x`` on the simulations ``rows: (k,)`` (sorted)
+        inside MuJoCo's loop (:mod:`~hybridpg_mj.plants.native`), from the states ``x: (k,
+        n)`` (the engine's: a row just loaded starts from its ``x0`` exactly); gains ``K:
+        (k, p, n)``, divergence bounds ``(k,)``, whether each accumulates its stage costs
+        ``(k,)`` onto ``acc_x: (k, n)``, ``acc_u: (k, p)``.  Returns ``(diverged (k,) bool,
+        control steps each took (k,), acc_x, acc_u)``; the states are the simulations'."""
+        p = self._plant
+        k, n, m = len(rows), p.n, p.p
+        lay = native.layout(n, m)
+        length = int(table[native.T_LEN])
+        block = np.zeros((k, length))
+        block[:, native.B_BOUND] = bound
+        block[:, native.B_ACC] = accumulate
+        block[:, lay["x"]:lay["x"] + n] = x
+        block[:, lay["acc_x"]:lay["acc_x"] + n] = acc_x
+        block[:, lay["acc_u"]:lay["acc_u"] + m] = acc_u
+        block[:, lay["K"]:lay["end"]] = K.reshape(k, m * n)
+        block[:, -2] = float(table.ctypes.data)
+        block[:, -1] = native.MAGIC
+        ud = self._userdata
+        base = ud.shape[1] - length
+        ud[rows, base:] = block
+        try:
+            with native.installed():
+                self._sim.rollout(steps * p.frame_skip, record=(), ids=rows)
+        except mujoco.batch.SimulationError as err:  # those simulations kept their state
+            self._errors[err.ids] = True
+        out = ud[rows, base:]
+        return (out[:, native.B_STATUS] != 0, out[:, native.B_COUNT].astype(np.int64),
+                out[:, lay["acc_x"]:lay["acc_x"] + n], out[:, lay["acc_u"]:lay["acc_u"] + m])
 
     def park(self, rows: np.ndarray) -> None:
         p = self._plant
@@ -314,7 +375,10 @@ class MujocoPlant(Plant):
         self.model_sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest() \
             if self.path.is_file() else None
         """sha256 of the MJCF file (what a cached ``K*`` of this plant is keyed by)."""
-        self.model = m = load_model(path)
+        self.model = m = load_model(path, user_data=True)
+        # a simulation whose accelerations blow up keeps its non-finite state (the engine's
+        # bound finds it) instead of being reset to qpos0 and going on as if nothing happened
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         where = str(self.path.name)
         self.notices: list[str] = []
         if dt is not None:
