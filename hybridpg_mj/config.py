@@ -43,7 +43,9 @@ def _check_keys(cls: type, data: Mapping, prefix: str = "") -> None:
     for key, value in data.items():
         if key not in fields:
             known = ", ".join(fields)
-            raise InputError(f"unknown config key {prefix}{key} (known: {known})")
+            name = f"{prefix}{key}"
+            raise InputError(f"unknown config key {name if len(name) <= 80 else short_repr(name)}"
+                             f" (known: {known})")
         sub = hints[key]
         if dataclasses.is_dataclass(sub) and isinstance(value, Mapping):
             _check_keys(sub, value, f"{prefix}{key}.")

@@ -1,7 +1,8 @@
 """Strict JSON: numpy to plain Python, non-finite numbers to ``null``, ``allow_nan=False``.
 
 A value that may be non-finite is always written beside an explicit flag (for example
-``{"cost": null, "stabilised": false}``), so ``null`` is never ambiguous.
+``{"cost": null, "stabilised": false}``), so ``null`` is never ambiguous.  Text only: the
+files are written by :mod:`hybridpg_mj.files` (``fs.write_json``).
 """
 
 from __future__ import annotations
@@ -39,8 +40,3 @@ def jsonable(obj: Any) -> Any:
 def dumps(obj: Any, indent: int | None = None) -> str:
     """Strict JSON text of ``obj`` (raises on anything :func:`jsonable` cannot make finite)."""
     return json.dumps(jsonable(obj), indent=indent, allow_nan=False, sort_keys=False)
-
-
-def write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as strict, indented JSON."""
-    Path(path).write_text(dumps(obj, indent=2) + "\n")

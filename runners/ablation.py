@@ -38,7 +38,7 @@ try:  # the project and its dependencies (the README's set-up); --help needs nei
     from hybridpg_mj.experiments import pendulum as pend
     from hybridpg_mj.experiments import synthetic as syn
     from hybridpg_mj.experiments.common import METHODS, quantile
-    from hybridpg_mj.jsonio import write_json
+    from hybridpg_mj.files.fs import write_json
     from hybridpg_mj.search import SearchConfig
 except ImportError as err:
     MISSING: ImportError | None = err

@@ -23,7 +23,8 @@ from pathlib import Path
 try:  # the project and its dependencies (the README's set-up); --help needs neither
     from hybridpg_mj.cli import main as cli_main
     from hybridpg_mj.errors import InputError
-    from hybridpg_mj.jsonio import dumps, write_json
+    from hybridpg_mj.files.fs import write_json
+    from hybridpg_mj.jsonio import dumps
     from hybridpg_mj.plants import TASKS
 except ImportError as err:
     MISSING: ImportError | None = err

@@ -109,7 +109,7 @@ def other_cases(tmp) -> list[tuple[list[str], str]]:
             ([name, "--seed", "-1"], "--seed"),
             ([name, "--iterations", "0"], "--iterations"),
             ([name, "--set", "preset=../../escaped", "--print-config"], "preset"),
-            ([name, "--set", "search.T=1000000000", "--print-config"], "max_env_steps"),
+            ([name, "--set", "search.T=1000000000", "--print-config"], "T"),
             ([name, "--set", "runs=1000000", "--print-config"], "runs"),
             ([name, "--set", "verdict.max_horizon_s=1e12", "--print-config"], "max_horizon_s"),
             ([name, "--set", "search.estimator=nope", "--print-config"], "estimator"),

@@ -147,3 +147,15 @@ def test_vector_env_with_per_copy_states_autoresets_as_sync_vector_env():
         np.testing.assert_array_equal(rv, rs)
         np.testing.assert_array_equal(tv, ts)
         np.testing.assert_array_equal(trv, trs)
+
+
+def test_complex_inputs_and_a_bad_num_envs_are_named():
+    env = envs.TaskEnv("cartpole", horizon=5)
+    with pytest.raises(ValueError, match="real numbers"):
+        env.reset(options={"x0": np.array([0.1j, 0, 0, 0])})
+    env.reset()
+    with pytest.raises(ValueError, match="real numbers"):
+        env.step(np.array([1 + 1j]))
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="num_envs"):
+            envs.TaskVectorEnv(bad, "cartpole")

@@ -195,3 +195,98 @@ def test_a_signal_after_the_swap_reports_the_results_written(tmp_path, monkeypat
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "interrupted after the results were written" in err
     assert (out / "summary.json").is_file() and not list(tmp_path.glob(".out.*"))
+
+
+def test_links_planted_inside_a_partial_directory_are_never_written_through(tmp_path):
+    """While a run writes its hidden partial directory, a link at a file's name is replaced
+    and a link at a subdirectory's name is refused: nothing outside is written."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    victim = tmp_path / "victim.json"
+    victim.write_text("keep me\n")
+    with pytest.raises(InputError, match="symbolic link"):
+        with ResultsDir(tmp_path / "out") as d:
+            (d.path / "summary.json").symlink_to(victim)
+            d.json("summary.json", {"a": 1})
+            d.parquet("runs.parquet", [{"a": 1}])
+            assert not (d.path / "summary.json").is_symlink()
+            (d.path / "theory").symlink_to(elsewhere)
+            d.sub("theory")
+    assert victim.read_text() == "keep me\n" and list(elsewhere.iterdir()) == []
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_directory_swapped_for_a_link_mid_write_sends_nothing_to_the_link(tmp_path):
+    from hybridpg_mj.files import fs
+
+    out, moved, victim = tmp_path / "out", tmp_path / "moved", tmp_path / "victim"
+    victim.mkdir()
+    with ResultsDir(out) as d:
+        d.json("a.json", {"a": 1})
+        d.path.rename(moved)  # swapped under the run for a link to another directory
+        d.path.symlink_to(victim)
+        fs.write_bytes(d.file("b.json"), b"{}\n")  # through the held descriptor
+        assert (moved / "b.json").read_bytes() == b"{}\n" and list(victim.iterdir()) == []
+        d.path.unlink()
+        moved.rename(d.path)
+    assert (out / "b.json").is_file() and list(victim.iterdir()) == []
+
+
+def test_results_swapped_out_by_a_run_killed_before_its_rename_are_removed_later(tmp_path,
+                                                                                 capsys):
+    """SIGKILL right after the exchange leaves the old results under the new run's token;
+    their marker lists every file, so the next run removes them (a user's files, never)."""
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    out = tmp_path / "out"
+    with ResultsDir(out) as d:
+        d.json("summary.json", {"old": 1})
+    leftover = tmp_path / f".out.partial-{dead.pid}-0123abcd"  # another token than its own
+    shutil_copy = __import__("shutil").copytree
+    shutil_copy(out, leftover)
+    kept = tmp_path / f".out.partial-{dead.pid}-89abcdef"
+    shutil_copy(out, kept)
+    (kept / "notes.txt").write_text("mine\n")
+    check_out_dir(out, True)
+    release_out_lock(out.resolve())
+    err = capsys.readouterr().err
+    assert not leftover.exists() and (kept / "notes.txt").read_text() == "mine\n"
+    assert "kept" in err
+
+
+def test_a_users_file_created_during_the_swap_is_kept(tmp_path, monkeypatch, capsys):
+    from hybridpg_mj.files import outdir
+
+    out = tmp_path / "out"
+    with ResultsDir(out) as d:
+        d.json("summary.json", {"old": 1})
+    swap = outdir._exchange
+
+    def late_user(a, b):  # a user's file arrives after the foreign-file check
+        (b / "notes.txt").write_text("mine\n")
+        return swap(a, b)
+
+    monkeypatch.setattr(outdir, "_exchange", late_user)
+    with ResultsDir(out, force=True) as d:
+        d.json("summary.json", {"new": 1})
+    kept = [p for p in tmp_path.iterdir() if p.name.startswith(".out.trash-")]
+    assert len(kept) == 1 and (kept[0] / "notes.txt").read_text() == "mine\n"
+    assert json.loads((out / "summary.json").read_text()) == {"new": 1}
+    assert "kept the replaced results" in capsys.readouterr().err
+
+
+def test_plot_refuses_a_planted_fifo_or_device_in_one_line(tmp_path, capsys):
+    from hybridpg_mj.cli import main
+
+    out = tmp_path / "out"
+    assert main([*TINY, "--out", str(out)]) == 0
+    capsys.readouterr()
+    (out / "summary.json").unlink()
+    os.mkfifo(out / "summary.json")  # a read would block forever
+    assert main(["plot", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "summary.json" in err
+    (out / "summary.json").unlink()
+    (out / "summary.json").symlink_to("/dev/zero")
+    assert main(["plot", str(out)]) == 2
+    assert "summary.json" in capsys.readouterr().err

@@ -371,3 +371,36 @@ def _listening() -> dict[int, set[str]]:
                                                         for i in range(0, 16, 4))))
             out.setdefault(int(port, 16), set()).add(ip)
     return out
+
+
+@pytest.mark.parametrize("end", ["close", "kill -9"])
+def test_the_served_viewer_ends_with_a_run_started_with_ctrl_c_ignored(end):
+    """A run started in the background of a script (SIGINT ignored, inherited) or killed
+    outright: the web viewer's server ends with it, whatever its end."""
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    ports = []
+    for _ in range(2):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    code = ("import os, signal, sys\n"
+            "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "from hybridpg_mj.record.sinks import WebServer\n"
+            f"s = WebServer({ports[0]}, {ports[1]})\n"
+            "print('up', flush=True)\n"
+            f"{'s.close()' if end == 'close' else 'sys.stdin.read()'}\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "up"
+    if end == "kill -9":
+        assert set(ports) <= set(_listening())
+        proc.kill()
+    proc.wait(timeout=60)
+    deadline = time.monotonic() + 30
+    while set(ports) & set(_listening()):
+        assert time.monotonic() < deadline, "the server outlived the run"
+        time.sleep(0.1)

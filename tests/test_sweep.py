@@ -303,6 +303,19 @@ def test_a_killed_worker_fails_its_unit_and_the_sweep_goes_on(tiny, tmp_path):
     assert _summary(out) == _summary(tiny.parent / "ref")
 
 
+def test_a_damaged_unit_file_is_run_again_on_resume(tiny, tmp_path):
+    import shutil
+
+    out = tmp_path / "s"
+    shutil.copytree(tiny.parent / "ref", out)
+    unit = sorted((out / "units").glob("*.json"))[0]
+    rec = json.loads(unit.read_text())
+    rec["summary"] = {}  # edited by hand: not a summary of its kind
+    unit.write_text(json.dumps(rec))
+    assert main(["sweep", str(tiny), "--out", str(out), "--resume", "--quiet"]) == 0
+    assert _summary(out) == _summary(tiny.parent / "ref")
+
+
 def test_ray_missing_is_one_line_naming_the_extra(tiny, tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     assert main(["sweep", str(tiny), "--out", str(tmp_path / "o"), "--backend", "ray"]) == 2

@@ -61,7 +61,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("--ray-address needs --backend ray")
     out = args.out or Path("results") / identifier(f"sweep-{args.file.stem}",
                                                    "the default output name (use --out)")
-    d = SweepDir(out, plan, args.resume, args.force)
+    d = SweepDir(out, plan, args.resume, args.force, tabulates=experiments.sweep_rows)
     try:
         todo = [u for u in plan.units if u.id not in d.done]
         if not args.quiet and d.done:

@@ -99,9 +99,11 @@ def checked_x0(x0, n: int, copies: int | None = None) -> np.ndarray:
     ``(n,)`` state is every copy's): a ``ValueError`` naming it otherwise (no broadcasting
     of a shorter state, nothing non-finite, nothing beyond :data:`MAX_X0`)."""
     try:
+        if np.iscomplexobj(x0):
+            raise TypeError("complex")
         x = np.array(x0, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"options['x0'] must be an array of {n} numbers, got "
+        raise ValueError(f"options['x0'] must be an array of {n} real numbers, got "
                          f"{type(x0).__name__}") from None
     shapes = [(n,)] + ([(copies, n)] if copies is not None else [])
     if x.shape not in shapes:
@@ -121,9 +123,11 @@ def checked_action(action, shape: tuple[int, ...]) -> np.ndarray:
     if action is None:
         raise ValueError(f"the action is None; expected float64 of shape {shape}")
     try:
+        if np.iscomplexobj(action):
+            raise TypeError("complex")
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"the action must be numbers of shape {shape}, got "
+        raise ValueError(f"the action must be real numbers of shape {shape}, got "
                          f"{type(action).__name__}") from None
     if a.shape != shape:
         raise ValueError(f"the action must have shape {shape}, got {a.shape}")
@@ -225,6 +229,9 @@ class TaskVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, plant: str = "cartpole", horizon: int | None = None,
                  threads: int | None = None, render_mode: str | None = None):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
+                or not 1 <= num_envs <= 1_000_000:
+            raise ValueError(f"num_envs must be an integer in [1, 1000000], got {num_envs!r}")
         self.spec_ = TaskSpec.of(plant, horizon)
         self.num_envs = int(num_envs)
         n = self.spec_.plant.n

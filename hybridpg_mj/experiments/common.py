@@ -89,7 +89,8 @@ def search_steps(search) -> float:
 def search_rows(runs: int, search, verdict, support: int = 1) -> float:
     """Loops of the rollout engine that ``runs`` runs of the policy search hold at once:
     each run's rollouts and its verdict slots (:func:`~hybridpg_mj.search.policy_search`)."""
-    depth = math.ceil(verdict.horizon_s / ESTIMATE_DT / max(1.0, search_steps(search))) + 2
+    depth = min(math.ceil(verdict.horizon_s / ESTIMATE_DT / max(1.0, search_steps(search))) + 2,
+                search.M + 1)
     return float(runs) * (search.rollouts_per_iteration + support * depth)
 
 

@@ -109,6 +109,7 @@ from hybridpg_mj.experiments.protocol import (
     identifier,
     search_sweep,
 )
+from hybridpg_mj.experiments.task import check_search, check_verdict
 from hybridpg_mj.search import Iteration, SearchConfig, SearchResult, policy_search
 from hybridpg_mj.search.newton import Optima, reference_optima
 from hybridpg_mj.verdict import (
@@ -163,9 +164,8 @@ class SyntheticConfig:
             raise InputError(f"converge_fraction must be in (0, 1], got "
                              f"{self.converge_fraction}")
         self.verdict.validate()
-        if self.search.estimator != "one_point" and self.search.orthogonal \
-                and self.search.J > N_STATE * N_INPUT:
-            raise InputError(f"orthogonal directions need J <= {N_STATE * N_INPUT}")
+        check_verdict(self.verdict, 1.0)  # the family's step is 1 (seconds are steps)
+        check_search(self.search, N_STATE, N_INPUT, 1.0)
         if self.threads is not None and not 1 <= self.threads <= MAX_THREADS:
             raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
         runs = 2 * self.runs * len(self.ells)

@@ -30,7 +30,7 @@ from hybridpg_mj.search.presets import (  # noqa: F401  (the presets, by their o
     paper_search,
     plain_search,
 )
-from hybridpg_mj.verdict import VerdictConfig
+from hybridpg_mj.verdict import MAX_HORIZON_S, VerdictConfig
 
 LINEAR_MODELS = ("fd", "lstsq", "nominal")
 
@@ -311,6 +311,10 @@ def check_search(search: SearchConfig, n: int, p: int, dt: float, key: str = "se
     if search.horizon_s is not None and round(search.horizon_s / dt) < 1:
         raise InputError(f"{where}{key}.horizon_s = {search.horizon_s:g} s is shorter than "
                          f"one control step of {dt:g} s")
+    T = search.T if search.horizon_s is None else round(search.horizon_s / dt)
+    if T * dt > MAX_HORIZON_S:
+        raise InputError(f"{where}{key}: a rollout of {T:,} steps is {T * dt:.3g} s of "
+                         f"simulated time, longer than any horizon may be ({MAX_HORIZON_S:g} s)")
 
 
 def check_verdict(verdict: VerdictConfig, dt: float) -> None:

@@ -80,19 +80,63 @@ def results_root(path: Path) -> Path | None:
     return None
 
 
+_HELD: dict[Path, int] = {}
+"""Directories the tool holds open while it writes them (:func:`held`), by path: a write
+below one walks from its descriptor, so swapping the directory for a link mid-run sends
+nothing to the link's target."""
+
+
+@contextlib.contextmanager
+def held(path: Path) -> Iterator[int]:
+    """Hold the directory ``path`` open for the block (opened without following a link at
+    its own name); every write below it goes through this descriptor."""
+    path = Path(os.path.abspath(path))
+    with open_dir(path) as fd:
+        st = os.fstat(fd)
+        try:
+            same = os.path.samestat(st, os.stat(path, follow_symlinks=False))
+        except OSError:
+            same = False
+        if not same:
+            raise InputError(f"{path} is a symbolic link: hybridpg does not follow links inside "
+                             f"a directory it writes; remove it")
+        keep = os.dup(fd)
+    _HELD[path] = keep
+    try:
+        yield keep
+    finally:
+        if _HELD.get(path) == keep:
+            del _HELD[path]
+        os.close(keep)
+
+
+def _held_root(path: Path) -> tuple[Path, int] | None:
+    for a in (path, *path.parents):
+        if a in _HELD:
+            return a, _HELD[a]
+    return None
+
+
 @contextlib.contextmanager
 def open_dir(path: Path) -> Iterator[int]:
-    """A file descriptor of the directory ``path``.  Inside a results directory (one that
-    holds the marker, :func:`results_root`) every component below it is opened without
-    following a link, so a planted link is refused with one :class:`InputError`; the path
-    down to that directory, or a directory outside any, is the user's and opened as named."""
+    """A file descriptor of the directory ``path``.  Below a directory the tool holds
+    (:func:`held`) the walk starts from its descriptor; inside a results directory (one
+    that holds the marker, :func:`results_root`) from that directory; every component below
+    the start is opened without following a link, so a planted link is refused with one
+    :class:`InputError`.  The path down to the start, or a directory outside any, is the
+    user's and opened as named."""
     path = Path(os.path.abspath(path))
-    root = results_root(path)
-    start, below = (path, ()) if root is None else (root, path.parts[len(root.parts):])
-    try:
-        fd = os.open(start, _DIR_FLAGS & ~os.O_NOFOLLOW)
-    except OSError as err:
-        raise _refusal(start, err) from None
+    hold = _held_root(path)
+    if hold is not None:
+        start, below = hold[0], path.parts[len(hold[0].parts):]
+        fd = os.dup(hold[1])
+    else:
+        root = results_root(path)
+        start, below = (path, ()) if root is None else (root, path.parts[len(root.parts):])
+        try:
+            fd = os.open(start, _DIR_FLAGS & ~os.O_NOFOLLOW)
+        except OSError as err:
+            raise _refusal(start, err) from None
     try:
         walked = start
         for part in below:
@@ -146,6 +190,13 @@ def write_bytes(path: Path, data: bytes | str, *, sync: bool = False) -> None:
     """:func:`write_aside` of ``data`` (text is written as UTF-8)."""
     blob = data.encode() if isinstance(data, str) else data
     write_aside(path, lambda fh: fh.write(blob), sync=sync)
+
+
+def write_json(path: Path, obj) -> None:
+    """:func:`write_bytes` of ``obj`` as strict, indented JSON."""
+    from hybridpg_mj.jsonio import dumps
+
+    write_bytes(path, dumps(obj, indent=2) + "\n")
 
 
 def make_dir(path: Path) -> None:
@@ -221,3 +272,25 @@ def read_own_json(path: Path, limit: int = 64 * 2**20):
         return json.loads(data)
     except (ValueError, RecursionError):
         return None
+
+
+def own_file(path: Path, limit: int = 1 << 30) -> Path:
+    """``path`` if it is a regular file (not a link, a FIFO or a device) of at most
+    ``limit`` bytes, as the files this tool writes are; else one :class:`InputError`."""
+    try:
+        st = os.lstat(path)
+    except OSError as err:
+        raise InputError(f"{path}: {err.strerror or err}") from None
+    if not stat.S_ISREG(st.st_mode) or st.st_size > limit:
+        raise InputError(f"{path} is not a file hybridpg wrote (not a regular file, or "
+                         f"larger than {limit:,} bytes)")
+    return Path(path)
+
+
+def own_json(path: Path):
+    """:func:`read_own_json` of a file that must be there: one :class:`InputError` if it
+    is not a readable JSON file the tool wrote."""
+    data = read_own_json(path)
+    if data is None:
+        raise InputError(f"{path} is not a readable JSON file written by hybridpg")
+    return data

@@ -44,7 +44,7 @@ from hybridpg_mj import __version__
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.files import fs
 from hybridpg_mj.interrupts import deferred
-from hybridpg_mj.jsonio import dumps, write_json
+from hybridpg_mj.jsonio import dumps
 
 MARKER = fs.MARKER
 TOOL = "hybridpg_mj"
@@ -271,8 +271,8 @@ atexit.register(release_out_locks)
 @contextlib.contextmanager
 def updating(path: Path) -> Iterator[Path]:
     """Rewrite files inside a finished results directory (``hybridpg plot``): refused unless
-    this tool wrote it, under the same lock as a run into it; the block runs with SIGINT
-    and SIGTERM held back."""
+    this tool wrote it, under the same lock as a run into it, with the directory held open
+    (:func:`~hybridpg_mj.files.fs.held`); each file is written aside and renamed in."""
     path = Path(path).expanduser().resolve()
     if not path.is_dir() or not is_results_dir(path):
         raise InputError(f"{path} is not a results directory written by hybridpg (no "
@@ -283,7 +283,7 @@ def updating(path: Path) -> Iterator[Path]:
         if not is_results_dir(path):  # replaced while we waited for the lock
             raise InputError(f"{path} is not a results directory written by hybridpg")
         fs.remove_dead_temps(path)
-        with deferred():
+        with fs.held(path):  # every write goes through this descriptor
             yield path
     finally:
         lock.release()
@@ -311,9 +311,14 @@ def _leftover_pattern(name: str) -> re.Pattern:
 
 
 def _proven(entry: Path, token: str) -> bool:
-    """Whether ``entry`` is a directory this tool made: its own marker names its token."""
+    """Whether ``entry`` is a directory this tool made: its own marker names its token, or
+    (results swapped out by a run killed before it renamed them, under the new run's
+    token) its marker lists every file in it."""
     marker = read_marker(entry)
-    return marker is not None and marker.get("token") == token
+    if marker is None:
+        return False
+    return marker.get("token") == token or (isinstance(marker.get("files"), list)
+                                            and not foreign_files(entry))
 
 
 def _remove_stale(out: Path) -> None:
@@ -392,12 +397,17 @@ class ResultsDir:
                 self.path = self._sibling("partial")
                 self.path.mkdir()
                 self._mark()
+            self._hold = fs.held(self.path)  # every write goes through this descriptor
+            self._hold.__enter__()
         except BaseException:
             self._discard()
             raise
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        hold, self._hold = getattr(self, "_hold", None), None
+        if hold is not None:
+            hold.__exit__(None, None, None)
         try:
             if exc_type is None:
                 try:
@@ -430,7 +440,13 @@ class ResultsDir:
                 else:
                     self.out.rename(trash)
                     self.path.rename(self.out)
-                shutil.rmtree(trash, ignore_errors=True)
+                foreign = foreign_files(trash)  # a file put there after the check above
+                if foreign:
+                    print(f"hybridpg: kept the replaced results as {trash.name} beside "
+                          f"{self.out.name}: they hold files hybridpg did not write "
+                          f"({', '.join(foreign[:3])})", file=sys.stderr)
+                else:
+                    shutil.rmtree(trash, ignore_errors=True)
             else:  # absent, or an empty directory (which a rename replaces)
                 self.path.rename(self.out)
             self.path = None
@@ -442,12 +458,13 @@ class ResultsDir:
         return self.path / name
 
     def json(self, name: str, obj: Any) -> None:
-        write_json(self.file(name), obj)
+        fs.write_json(self.file(name), obj)
 
     def jsonl(self, name: str, rows: list[Any]) -> None:
-        with self.file(name).open("w") as fh:
-            for row in rows:
-                fh.write(dumps(row) + "\n")
+        fs.write_bytes(self.file(name), "".join(dumps(row) + "\n" for row in rows))
+
+    def text(self, name: str, text: str) -> None:
+        fs.write_bytes(self.file(name), text)
 
     def parquet(self, name: str, rows: list[dict]) -> None:
         """A table, one row per dict (see :func:`~hybridpg_mj.files.tables.write_parquet`)."""
@@ -457,7 +474,7 @@ class ResultsDir:
 
     def sub(self, name: str) -> SubDir:
         """The subdirectory ``name`` of the directory being written (created now)."""
-        self.file(name).mkdir()
+        fs.make_dir(self.file(name))
         return SubDir(self, name)
 
 
@@ -482,6 +499,9 @@ class SubDir:
 
     def parquet(self, name: str, rows: list[dict]) -> None:
         self.parent.parquet(f"{self.name}/{name}", rows)
+
+    def text(self, name: str, text: str) -> None:
+        self.parent.text(f"{self.name}/{name}", text)
 
 
 _RENAME_EXCHANGE = 2

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -54,16 +55,21 @@ def _atomic_write(path: Path, text: str | bytes) -> None:
 class SweepDir:
     """The sweep directory, locked for this process while open."""
 
-    def __init__(self, out: Path, plan: Any, resume: bool, force: bool):
-        """``plan``: a :class:`~hybridpg_mj.jobs.sweep.Plan` (units, hash, source, text)."""
+    def __init__(self, out: Path, plan: Any, resume: bool, force: bool,
+                 tabulates: Callable[[str, Mapping], object] | None = None):
+        """``plan``: a :class:`~hybridpg_mj.jobs.sweep.Plan` (units, hash, source, text);
+        ``tabulates(kind, summary)``: raises unless a unit's summary is one of its kind (a
+        unit file that fails it is run again)."""
         self.plan = plan
+        self.tabulates = tabulates
         self.out = _resolve(out)
         self.lock = OutLock(self.out)
         self.lock.acquire()
+        self._hold = None
         try:
             self._open(resume, force)
         except BaseException:
-            self.lock.release()
+            self.close()
             raise
 
     def names(self) -> list[str]:
@@ -98,12 +104,19 @@ class SweepDir:
         if not out.exists():
             out.parent.mkdir(parents=True, exist_ok=True)
         fs.make_dir(out)
+        self._hold = fs.held(out)  # every write below goes through this descriptor
+        self._hold.__enter__()
         self._mark()
         fs.make_dir(out / UNITS)
         for where in (out, out / UNITS):  # writes cut short by a kill (we hold the lock)
             fs.remove_dead_temps(where)
         for name in ("summary.json", SUMMARY_TABLE, "timing.json"):
             (out / name).unlink(missing_ok=True)  # a link is removed, never followed
+        for u in self.plan.units:  # a unit's name taken by a directory or a link: refused
+            path = out / UNITS / f"{u.id}.json"
+            if os.path.lexists(path) and not path.is_file() or path.is_symlink():
+                raise InputError(f"--out {out}: {UNITS}/{u.id}.json is not a file hybridpg "
+                                 f"wrote (a directory or a link); remove it")
         _atomic_write(out / SWEEP_FILE, self.plan.text)
         self.done = self._load_done()
         self.write_manifest()
@@ -127,6 +140,11 @@ class SweepDir:
             rec = fs.read_own_json(self.out / UNITS / f"{u.id}.json")  # never through a link
             if not _is_record(rec) or rec.get("died"):  # a dead worker's: run it again
                 continue
+            if rec["summary"] is not None and self.tabulates is not None:
+                try:
+                    self.tabulates(u.kind, rec["summary"])
+                except Exception:  # noqa: BLE001  (edited by hand or damaged: run it again)
+                    continue
             if rec.get("config") == jsonable(u.config):
                 done[u.id] = rec
         return done
@@ -171,6 +189,9 @@ class SweepDir:
         return summary
 
     def close(self) -> None:
+        if self._hold is not None:
+            self._hold.__exit__(None, None, None)
+            self._hold = None
         self.lock.release()
 
 

@@ -174,7 +174,9 @@ def rows_to_columns(rows: list[dict[str, Any]], names: Iterable[str]) -> dict[st
 
 def write_table(path: Path, table: pa.Table) -> None:
     """Write ``table`` (e.g. from :func:`conform`) to ``path``, its schema as it is."""
-    pq.write_table(table, Path(path))
+    from hybridpg_mj.files import fs
+
+    fs.write_aside(Path(path), lambda fh: pq.write_table(table, fh))
 
 
 def table_bytes(table: pa.Table) -> bytes:
@@ -190,7 +192,7 @@ def table_bytes(table: pa.Table) -> bytes:
 def write_parquet(path: Path, rows: list[dict[str, Any]]) -> None:
     """Write ``rows`` to ``path`` as one Parquet table (types inferred, as in the module
     docstring)."""
-    pq.write_table(to_table(rows), Path(path))
+    write_table(path, to_table(rows))
 
 
 def read_parquet(path: Path) -> list[dict[str, Any]]:

@@ -103,8 +103,8 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
             if side_res is not None:
                 side_summary = report.load(side[0].name).write(side_res,
                                                                d.sub(exp.companion.subdir))
-            if recorder is not None:
-                recorder.finish(res, summary, doc)
+        if recorder is not None:  # not held back: compacting a recording may take a while,
+            recorder.finish(res, summary, doc)  # and a signal discards the partial directory
         for line in (recorder.notices if recorder is not None else ()):
             notice(line)
     return RunOutcome(Path(out), summary, side_summary,

@@ -150,10 +150,18 @@ def check_free(port: int, what: str) -> None:
 
 
 def rerun_command() -> list[str]:
-    """The ``rerun`` command line tool that ships with the SDK."""
+    """The ``rerun`` command line tool that ships with the SDK: its binary itself where the
+    package has it (no Python wrapper between it and a signal), else the ``rerun`` on the
+    path or ``python -m rerun_cli``."""
+    import importlib.util
     import shutil
     import sys
 
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.submodule_search_locations:
+        binary = Path(list(spec.submodule_search_locations)[0]) / "rerun"
+        if binary.is_file() and os.access(binary, os.X_OK):
+            return [str(binary)]
     exe = shutil.which("rerun")
     return [exe] if exe else [sys.executable, "-m", "rerun_cli"]
 
@@ -161,14 +169,16 @@ def rerun_command() -> list[str]:
 _WATCHDOG = """
 import os, signal, subprocess, sys, time
 parent = os.getppid()
-child = subprocess.Popen(sys.argv[1:])
+signal.signal(signal.SIGINT, signal.SIG_DFL)  # ignored in a background job: not for rerun
+child = subprocess.Popen(sys.argv[1:], start_new_session=True)
 def stop(*_):
-    child.send_signal(signal.SIGINT)  # rerun ends on SIGINT (it ignores SIGTERM)
-    try:
-        child.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        child.kill()
-        child.wait()
+    for sig, wait in ((signal.SIGINT, 5), (signal.SIGKILL, 5)):  # rerun ignores SIGTERM
+        try:
+            os.killpg(child.pid, sig)  # its process group: a wrapper's child too
+            child.wait(timeout=wait)
+            break
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            continue
     sys.exit(0)
 signal.signal(signal.SIGTERM, stop)
 while child.poll() is None and os.getppid() == parent:

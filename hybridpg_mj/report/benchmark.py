@@ -26,6 +26,7 @@ from hybridpg_mj.experiments.benchmark import (
 )
 from hybridpg_mj.experiments.common import versions
 from hybridpg_mj.experiments.protocol import config_document
+from hybridpg_mj.files.fs import own_json
 from hybridpg_mj.files.tables import category, conform, declare, field, rows_to_columns, write_table
 from hybridpg_mj.verdict import OUTCOMES
 
@@ -73,7 +74,7 @@ def write(res: BenchmarkResult, d) -> dict:
     write_table(d.file("runs.parquet"), _table(records(res), runs_schema()))
     prof = profile(res)
     write_table(d.file("profile.parquet"), _table(prof, profile_schema()))
-    d.file("leaderboard.md").write_text(markdown(s) + "\n\n" + pivot(s["leaderboard"]) + "\n")
+    d.text("leaderboard.md", markdown(s) + "\n\n" + pivot(s["leaderboard"]) + "\n")
     draw_profile(Path(d.file("profile")), prof, s["profile_tolerance"])
     return s
 
@@ -173,10 +174,9 @@ def draw_profile(stem: Path, rows: list[dict], tol: float) -> list[Path]:
 
 def redraw(d: Path, traces: bool = False) -> list[Path]:
     """``hybridpg plot DIR``: the profile figure from ``profile.parquet`` and the summary."""
-    import json
 
     from hybridpg_mj.files.tables import read_parquet
 
-    s = json.loads((Path(d) / "summary.json").read_text())
+    s = own_json(Path(d) / "summary.json")
     rows = read_parquet(Path(d) / "profile.parquet")
     return draw_profile(Path(d) / "profile", rows, s["profile_tolerance"])

@@ -21,7 +21,8 @@ from hybridpg_mj.experiments.landscape import (
     run_landscape,
     summary,
 )
-from hybridpg_mj.jsonio import write_json
+from hybridpg_mj.files.fs import own_file, write_json
+from hybridpg_mj.files.tables import write_table
 from hybridpg_mj.report.figures import save
 
 
@@ -71,7 +72,6 @@ def write_grid(res: LandscapeResult, path: Path) -> None:
     import json
 
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
     r = res.result
     if res.config.example == 1:
@@ -86,7 +86,7 @@ def write_grid(res: LandscapeResult, path: Path) -> None:
                 "n1": len(r.k1), "n2": len(r.k2), "scale": r.config.scale,
                 "t_limit": r.config.t_limit, "n_finite_components": r.n_finite_components}
     table = pa.table({k: np.asarray(v, dtype=float) for k, v in cols.items()})
-    pq.write_table(table.replace_schema_metadata({"landscape": json.dumps(meta)}), path)
+    write_table(path, table.replace_schema_metadata({"landscape": json.dumps(meta)}))
 
 
 def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
@@ -96,7 +96,7 @@ def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
 
     import pyarrow.parquet as pq
 
-    table = pq.read_table(Path(dir_path) / "grid.parquet")
+    table = pq.read_table(own_file(Path(dir_path) / "grid.parquet"))
     meta = json.loads(table.schema.metadata[b"landscape"])
     c = {k: table.column(k).to_numpy() for k in table.column_names}
     if meta["example"] == 1:

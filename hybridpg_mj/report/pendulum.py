@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridpg_mj.experiments import pendulum as pend
+from hybridpg_mj.files.fs import own_file, own_json
 from hybridpg_mj.report import figures
 from hybridpg_mj.report.runs import (
     config_file_document,
@@ -40,7 +41,6 @@ def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
     ``iterations.parquet`` is rectangular (one row per run × iteration): a failed run's
     ``frozen`` rows are kept, cost +inf, and count in the quantiles as in the first drawing.
     """
-    import json
 
     import pyarrow.parquet as pq
 
@@ -49,10 +49,10 @@ def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
     dir_path = Path(dir_path)
     if not (dir_path / "iterations.parquet").exists():
         raise InputError(f"{dir_path} has no iterations.parquet")
-    summary = json.loads((dir_path / "summary.json").read_text())
-    it = pq.read_table(dir_path / "iterations.parquet",
+    summary = own_json(dir_path / "summary.json")
+    it = pq.read_table(own_file(dir_path / "iterations.parquet"),
                        columns=["run", "m", "method", "cost", "samples"]).to_pydict()
-    runs = pq.read_table(dir_path / "runs.parquet", columns=["method", "improvement"])
+    runs = pq.read_table(own_file(dir_path / "runs.parquet"), columns=["method", "improvement"])
     runs = runs.to_pydict()
     run = np.asarray(it["run"])
     R, M1 = run.max() + 1, np.asarray(it["m"]).max() + 1

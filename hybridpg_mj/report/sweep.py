@@ -31,7 +31,6 @@ mean and the samples the median of their medians.
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections import defaultdict
@@ -45,7 +44,7 @@ import numpy as np  # noqa: E402
 
 from hybridpg_mj.errors import InputError  # noqa: E402
 from hybridpg_mj.files import fs  # noqa: E402
-from hybridpg_mj.files.fs import read_own_json  # noqa: E402
+from hybridpg_mj.files.fs import own_file, own_json, read_own_json  # noqa: E402
 from hybridpg_mj.files.outdir import add_to_marker  # noqa: E402
 from hybridpg_mj.jsonio import dumps  # noqa: E402
 from hybridpg_mj.report.figures import COLORS, save  # noqa: E402
@@ -76,10 +75,10 @@ def cell_metrics(kind: str, summary: dict | None) -> dict[str, tuple[float, floa
 def load_points(sweep_dir: Path) -> list[dict]:
     """The summary's points, each with its unit's full config (``"config"``)."""
     sweep_dir = Path(sweep_dir)
-    summary = json.loads((sweep_dir / "summary.json").read_text())
+    summary = own_json(sweep_dir / "summary.json")
     points = []
     for p in summary["points"]:
-        unit = json.loads((sweep_dir / "units" / f"{p['unit']}.json").read_text())
+        unit = own_json(sweep_dir / "units" / f"{p['unit']}.json")
         points.append({**p, "config": unit["config"],
                        "metrics": cell_metrics(p["kind"], p["summary"])})
     return points
@@ -262,7 +261,7 @@ def summary_rows(sweep_dir: Path) -> list[dict]:
 
     sweep_dir = Path(sweep_dir)
     if (sweep_dir / SUMMARY_TABLE).exists():
-        return pq.read_table(sweep_dir / SUMMARY_TABLE).to_pylist()
+        return pq.read_table(own_file(sweep_dir / SUMMARY_TABLE)).to_pylist()
     from hybridpg_mj import experiments
 
     return summary_table(_summary(sweep_dir),

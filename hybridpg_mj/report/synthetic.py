@@ -13,6 +13,7 @@ import numpy as np
 
 from hybridpg_mj.experiments import synthetic as syn
 from hybridpg_mj.experiments.common import METHODS
+from hybridpg_mj.files.fs import own_json
 from hybridpg_mj.jsonio import dumps
 from hybridpg_mj.report.runs import identity, iteration_table, write_run_files
 
@@ -113,7 +114,7 @@ def write(res: syn.SyntheticResult, d) -> dict:
 
 def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
     """Figures 3a and 3b of a finished results directory, from its ``summary.json``."""
-    return write_figures(json.loads((Path(dir_path) / "summary.json").read_text()),
+    return write_figures(own_json(Path(dir_path) / "summary.json"),
                          Path(dir_path))
 
 

@@ -37,6 +37,11 @@ from hybridpg_mj.verdict import FAILED, spectral_radius
 
 ESTIMATORS = ("one_point", "two_point", "ars", "model_cv", "model_cv_one_point")
 STEP_RULES = ("fixed", "normalized", "momentum", "adam", "natural")
+MAX_STEP_SETTING = 1e6
+"""The largest step size, smoothing radius or trust region any setting takes (beyond it
+the arithmetic overflows before the search could say anything)."""
+MAX_T = 10_000_000
+"""The longest rollout (steps) and the most directions a setting takes."""
 ONE_POINT = ("one_point", "model_cv_one_point")
 """Estimators that roll out ``K + U_j`` only (``J`` rollouts per iteration, not ``2 J``)."""
 
@@ -95,8 +100,11 @@ class SearchConfig:
             raise ValueError(f"max_step must be finite and > 0, or null, got {self.max_step}")
         for name in ("eta", "r", "gn_step"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be finite and > 0, got {value}")
+            if not (math.isfinite(value) and 0 < value <= MAX_STEP_SETTING):
+                raise ValueError(f"{name} must be in (0, {MAX_STEP_SETTING:g}], got {value}")
+        if self.max_step is not None and self.max_step > MAX_STEP_SETTING:
+            raise ValueError(f"max_step must be <= {MAX_STEP_SETTING:g} (or null), got "
+                             f"{self.max_step}")
         if not 0 <= self.beta < 1:
             raise ValueError(f"beta must be in [0, 1), got {self.beta}")
         if len(self.adam_betas) != 2 or not all(0 <= b < 1 for b in self.adam_betas):
@@ -105,6 +113,8 @@ class SearchConfig:
         for name in ("J", "T", "M"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.T > MAX_T or self.J > MAX_T:
+            raise ValueError(f"T and J must be <= {MAX_T:,}, got T = {self.T}, J = {self.J}")
         if self.top < 0 or self.top > self.J:
             raise ValueError(f"top must be in [0, J], got {self.top}")
         if self.horizon_s is not None and not (math.isfinite(self.horizon_s)
@@ -210,7 +220,8 @@ def policy_search(
     :class:`~hybridpg_mj.rollout.Scheduler`: run ``i`` starts its rollouts of iteration
     ``m + 1`` as soon as ``K_m`` is known, while the verdict on ``K_m`` (100 s of simulated
     time or more, longer than the rollouts) is still running.  A run is ahead of its
-    verdicts by up to ``depth`` iterates (default: ``⌈verdict horizon / T⌉ + 2``; ``depth =
+    verdicts by up to ``depth`` iterates (default: ``⌈verdict horizon / T⌉ + 2``, at most
+    ``M + 1``; ``depth =
     1``: it waits for the verdict on each gain) and waits only for itself.  Results are
     committed in iteration order: a run whose verdict on ``K_m`` comes back failed stops at
     ``m``, exactly as if it had waited, and the work it did ahead is discarded (not counted
@@ -251,7 +262,7 @@ def policy_search(
     # verdict slots of `support` rows each (so row k is always system systems[k // cap])
     if depth is None:
         dt = problem.plant_for(problem.systems[:1]).dt
-        depth = -(-problem.verdict.steps(dt)[0] // c.T) + 2
+        depth = min(-(-problem.verdict.steps(dt)[0] // c.T) + 2, M + 1)
     if depth < 1:
         raise ValueError(f"depth must be >= 1, got {depth}")
     cap = per + support * depth
