@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import stat
 import typing
 from collections.abc import Iterable, Mapping
@@ -66,6 +67,7 @@ def from_dict(cls: type[C], data: Mapping, base: C | None = None) -> C:
 
     Nested tables are merged field by field into ``base``'s nested configs.
     """
+    data = expand_named(cls, data)
     _check_keys(cls, data)
     check_values(data)
     merged = _merge(to_dict(base) if base is not None else {}, data)
@@ -78,6 +80,25 @@ def from_dict(cls: type[C], data: Mapping, base: C | None = None) -> C:
         key = ".".join(str(p) for p in e["loc"])
         raise InputError(f"config key {key}: {e['msg'].lower()} (got "
                          f"{short_repr(e.get('input'))})") from None
+
+
+def expand_named(cls: type, data: Mapping) -> Mapping:
+    """``data`` with every value that names a preset of a nested config (a string where a
+    dataclass with a ``from_name`` is expected, e.g. ``condition = "spread+noisy"``)
+    replaced by that preset's table."""
+    if not isinstance(data, Mapping) or not dataclasses.is_dataclass(cls):
+        return data
+    hints = _hints(cls)
+    out = dict(data)
+    for key, value in data.items():
+        sub = hints.get(key)
+        if not (isinstance(sub, type) and dataclasses.is_dataclass(sub)):
+            continue
+        if isinstance(value, str) and hasattr(sub, "from_name"):
+            out[key] = sub.from_name(value)
+        elif isinstance(value, Mapping):
+            out[key] = expand_named(sub, value)
+    return out
 
 
 _ADAPTERS: dict[type, Any] = {}
@@ -294,3 +315,16 @@ def value_at(config: Any, key: str) -> Any:
     for part in key.split("."):
         config = getattr(config, part)
     return config
+
+
+_IDENTIFIER = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+
+
+def identifier(text: str, what: str) -> str:
+    """``text`` if it is a plain name (letters, digits, ``_.+-``, no path separator, not
+    ``..``), else an :class:`InputError` naming ``what``: names that become parts of a
+    default output path."""
+    if not _IDENTIFIER.fullmatch(text) or ".." in text:
+        raise InputError(f"{what} must be a plain name (letters, digits, _ . + -), got "
+                         f"{text!r}")
+    return text

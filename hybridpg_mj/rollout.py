@@ -141,6 +141,9 @@ class ClosedLoop:
         self._limits = plant.input_limits  # u is clipped to the applied input's box
         self._acc_x = np.zeros((self.b, self.n))  # Σ_t x_t ⊙ (Q x_t), summed over columns later
         self._acc_u = np.zeros((self.b, self.p))
+        self._noisy = np.zeros(self.b, dtype=bool)  # rows whose rollout has noise draws
+        self._sensor: np.ndarray | None = None  # (b, steps + 1, n) what the controller adds
+        self._process: np.ndarray | None = None  # (b, steps, dofs) generalised forces
         table = getattr(self.sim, "feedback_table", None)
         self._table = table(np.asarray(Q, float), np.asarray(R, float)) if table else None
         """The native feedback's table (MuJoCo plants), or None: the numpy loop."""
@@ -154,10 +157,15 @@ class ClosedLoop:
         loop.alive[:] = False
         return loop
 
-    def load(self, rows: np.ndarray, K: np.ndarray, x0: np.ndarray) -> None:
+    def load(self, rows: np.ndarray, K: np.ndarray, x0: np.ndarray,
+             noise: tuple | None = None) -> None:
         """Start new loops in ``rows: (k,)``: gains ``K: (k, p, n)`` from ``x0: (k, n)``, as a
-        fresh :class:`ClosedLoop` of them would (zero cost, ``t = 0``, not diverged)."""
+        fresh :class:`ClosedLoop` of them would (zero cost, ``t = 0``, not diverged).
+        ``noise``: ``(sensor (k, T + 1, n) or None, process (k, T, dofs) or None)``: at its
+        step ``t`` a row's controller sees ``x_t + sensor[t]`` and the plant gets the
+        generalised force ``process[t]`` (the cost is that of the true state)."""
         rows = np.asarray(rows, dtype=np.int64)
+        self._load_noise(rows, noise)
         x0 = np.asarray(x0, dtype=float)
         self.sim.set_rows(rows, x0)
         self.x0[rows] = x0
@@ -169,6 +177,25 @@ class ClosedLoop:
         self.alive[rows] = True
         self._acc_x[rows] = 0.0
         self._acc_u[rows] = 0.0
+
+    def _load_noise(self, rows: np.ndarray, noise: tuple | None) -> None:
+        sensor, process = noise if noise is not None else (None, None)
+        self._noisy[rows] = sensor is not None or process is not None
+        for name, draws in (("_sensor", sensor), ("_process", process)):
+            have = getattr(self, name)
+            if draws is None:
+                if have is not None:
+                    have[rows] = 0.0
+                continue
+            draws = np.asarray(draws, dtype=float)
+            if have is None or have.shape[1] < draws.shape[1]:
+                grown = np.zeros((self.b, draws.shape[1], draws.shape[2]))
+                if have is not None:
+                    grown[:, :have.shape[1]] = have
+                setattr(self, name, grown)
+                have = grown
+            have[rows] = 0.0
+            have[rows, :draws.shape[1]] = draws
 
     def release(self, rows: np.ndarray) -> None:
         """Park ``rows``: they are no longer stepped (free for :meth:`load`)."""
@@ -213,8 +240,12 @@ class ClosedLoop:
         k = sel.size
         adds = np.broadcast_to(np.asarray(accumulate, dtype=bool), (b,))[sel]
         adds_last = adds & np.broadcast_to(np.asarray(final_term, dtype=bool), (b,))[sel]
-        if self._table is not None and not trajectories and native_ready():
+        noisy = self._noisy[sel]
+        if self._table is not None and not trajectories and not noisy.any() and native_ready():
             return self._run_native(steps, sel, adds, adds_last)
+        sensor = None if self._sensor is None or not noisy.any() else self._sensor
+        process = None if self._process is None or not noisy.any() else self._process
+        t0 = self.t[sel].copy()  # each row's step index at the start of the call
         # the chosen rows' own copies, written back at the end
         alive, x, bound = self.alive[sel], self.x[sel], self._bound[sel]
         acc_x, acc_u = self._acc_x[sel], self._acc_u[sel]
@@ -248,9 +279,11 @@ class ClosedLoop:
         with np.errstate(over="ignore", invalid="ignore"):
             try:
                 for t in range(steps + 1):
-                    np.multiply(cols[0], x[:, :1], out=u)
+                    seen = x if sensor is None else x + sensor[sel, np.minimum(
+                        t0 + t, sensor.shape[1] - 1)] * noisy[:, None]  # what it measures
+                    np.multiply(cols[0], seen[:, :1], out=u)
                     for j in range(1, n):
-                        np.multiply(cols[j], x[:, j : j + 1], out=tmp)
+                        np.multiply(cols[j], seen[:, j : j + 1], out=tmp)
                         u += tmp
                     np.negative(u, out=u)
                     if self._limits is not None:
@@ -269,6 +302,10 @@ class ClosedLoop:
                         if trajectories:
                             X_all[:, t + 1 :], U_all[:, t + 1 :] = x[:, None], u[:, None]
                         break
+                    if process is not None:  # the step's random generalised forces
+                        force = process[sel, np.minimum(t0 + t, process.shape[1] - 1)] \
+                            * noisy[:, None]
+                        sim.apply_forces(force if everyone else force[live], ids)
                     sim.step_rows(u if everyone else u[live], ids)
                     stepped += 1
                     x = read()  # parked rows read the origin
@@ -441,6 +478,7 @@ def evaluate(
     threads: int | None = None,
     trajectories: bool = False,
     criterion: Criterion = Criterion(),
+    noise: tuple | None = None,
 ) -> RolloutResult:
     """Closed-loop cost of ``b`` gains, ``K: (b, p, n)`` from ``x0: (b, n)`` or ``(n,)``,
     judged by the fixed-window rule ``criterion``.
@@ -450,6 +488,8 @@ def evaluate(
     if T < 1:
         raise ValueError(f"T must be >= 1, got {T}")
     loop = ClosedLoop(plant, K, x0, Q, R, threads=threads, bound=criterion.bound)
+    if noise is not None:  # ``(sensor, process)`` draws of the rows (ClosedLoop.load)
+        loop._load_noise(np.arange(loop.b), noise)
     traj = loop.run(T, trajectories=trajectories)
     with np.errstate(over="ignore", invalid="ignore"):
         cost = loop.cost

@@ -1,23 +1,46 @@
-"""The leaderboard's numbers for the built-in search equal those of ``hybridpg pendulum`` for
-the same seeds, exactly (same starts, same generators, same verdicts, same K*)."""
+"""The leaderboard: the built-in search's numbers equal ``hybridpg pendulum``'s for the same
+seeds and condition, exactly; samples to a target are resolved to the evaluation (checked
+with an own plain-mujoco loop and scipy); conditions draw with common random numbers, keep
+C(K) and the verdict noise-free and give K_lin and the model-informed methods the wrong
+model."""
+
+import importlib.util
+from pathlib import Path
 
 import numpy as np
+import pytest
 
+from hybridpg_mj.conditions import (
+    ConditionConfig,
+    InitialConfig,
+    evaluation_set,
+    initial_of,
+)
+from hybridpg_mj.control import linearize, lqr
 from hybridpg_mj.experiments import benchmark, pendulum
 from hybridpg_mj.experiments.protocol import build_config
-from hybridpg_mj.methods import runs
+from hybridpg_mj.plants import task
+from hybridpg_mj.search import Problem
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_built_in_numbers_equal_the_pendulum_experiment():
-    pc = build_config(pendulum.SPEC, "default", [{"plant": "cartpole-analytic", "runs": 2,
-                                                  "seeds": [0, 3], "search": {"M": 3},
-                                                  "init_batch": 512}])
+def _config(condition: str = "paper", **kw) -> benchmark.BenchmarkConfig:
+    from hybridpg_mj.config import from_dict
+
+    base = {"tasks": ["cartpole-analytic"], "methods": [{"name": "zo"}], "seeds": [0, 3],
+            "runs": 2, "budget": 3 * 4800, "init_batch": 512, "condition": condition}
+    return from_dict(benchmark.BenchmarkConfig, {**base, **kw})
+
+
+@pytest.mark.parametrize("condition", ["paper", "spread+noisy"])
+def test_built_in_numbers_equal_the_pendulum_experiment(condition):
+    pc = build_config(pendulum.SPEC, "default", [{
+        "plant": "cartpole-analytic", "runs": 2, "seeds": [0, 3], "search": {"M": 3},
+        "init_batch": 512, "task": {"condition": condition}}])
     pr = pendulum.run_pendulum(pc)
     ps = pendulum.summary(pr)
-    bc = benchmark.BenchmarkConfig(tasks=("cartpole-analytic",),
-                                   methods=(benchmark.MethodChoice("zo"),), seeds=(0, 3),
-                                   runs=2, budget=3 * 4800, init_batch=512)
-    br = benchmark.run_benchmark(bc)
+    br = benchmark.run_benchmark(_config(condition))
     t = br.tasks[0]
     assert (t.c_lin, t.c_star) == (ps["c_lin"], ps["c_star"])
     r = t.runs[0]
@@ -30,27 +53,136 @@ def test_built_in_numbers_equal_the_pendulum_experiment():
         assert rows[start]["stabilised_rate"] == m["stabilised_rate"]
         assert rows[start]["certified_rate"] == m["certified_rate"]
         assert rows[start]["samples_to_98pct"] == m["samples_to_98pct_median"]
-        assert [rows[start]["stabilised_lo"], rows[start]["stabilised_hi"]] == \
-            m["intervals"]["stabilised_rate"]
 
 
-def test_reports_are_thinned_to_one_per_window():
-    K = [np.full((1, 1), float(i)) for i in range(7)]
-    reports = [[(0, K[0]), (40, K[1]), (90, K[2]), (110, K[3]), (200, K[4]), (230, K[5])]]
+@pytest.fixture(scope="module")
+def audit():
+    spec = importlib.util.spec_from_file_location("audit_for_benchmark",
+                                                  ROOT / "runners" / "audit_verdict.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
-    class Judged:
-        def judge(self, runs, gains):
-            from hybridpg_mj.verdict import Judgement
 
-            g = gains[:, 0, 0]
-            z = np.zeros(len(g))
-            return Judgement(outcome=np.array(["converged"] * len(g)), cost=g, truncated=g,
-                             rho=z, decided_s=z, samples=z.astype(int), ratio=z)
+@pytest.mark.parametrize("name", ["nelder-mead", "nelder-mead-adaptive"])
+def test_samples_to_98_are_the_evaluations_times_T(name, audit):
+    """scipy's Nelder-Mead run here on an own plain mj_step cost (no project code): the
+    evaluation at which its incumbent first reaches 98 % of the available improvement,
+    times T, is the leaderboard's samples to 98 % exactly."""
+    from scipy.optimize import minimize
 
-    class Used:
-        used = 230
+    T, evaluations = 600, 80
+    cfg = _config(tasks=["cartpole"], methods=[{"name": name}], seeds=[0], runs=1,
+                  starts=["k_lin"], budget=evaluations * T)
+    res = benchmark.run_benchmark(cfg)
+    t = res.tasks[0]
+    row = benchmark.leaderboard(res)[0]
 
-    res = runs.judge_reports("m", Judged(), reports, [Used()], [""], 100, 300)
-    # windows (0, 100], (100, 200], (200, 300]: the last report in each, and the start
-    np.testing.assert_array_equal(res.samples[0], [0, 90, 200, 230])
-    np.testing.assert_array_equal(res.cost[0], [0.0, 2.0, 4.0, 5.0])
+    plant = audit.CartPole()
+    seconds = T * plant.dt
+    seen, incumbents = [], []  # (evaluation, K) at each strict improvement
+
+    def f(k):
+        if len(seen) == evaluations:
+            raise StopIteration
+        c = audit.own_cost(plant, k.reshape(1, 4), "mjstep", seconds=seconds)
+        seen.append(c)
+        if c < min(seen[:-1], default=np.inf):
+            incumbents.append((len(seen), k.copy()))
+        return c
+
+    try:
+        minimize(f, t.k_lin.ravel(), method="Nelder-Mead",
+                 options={"adaptive": name.endswith("adaptive"), "maxfev": 10**12,
+                          "maxiter": 10**12, "xatol": 1e-12, "fatol": 0.0})
+    except StopIteration:
+        pass
+    gap = t.c_lin - t.c_star
+    first = next(e for e, k in incumbents
+                 if (t.c_lin - audit.own_cost(plant, k.reshape(1, 4), "mjstep")) >= 0.98 * gap)
+    assert row["samples_to_98pct"] == first * T
+    if name == "nelder-mead-adaptive":
+        assert first * T == 44_400  # the issue's figure, from the same start
+
+
+def test_rollouts_share_draws_across_methods_and_the_evaluation_set_is_fixed(monkeypatch):
+    """Common random numbers: run j's k-th rollout sees the same x0 and noise whatever the
+    method; every method and seed is judged on the same evaluation set."""
+    seen: dict[str, list] = {}
+    original = Problem.rollouts
+
+    def record(self, runs, K, x0, T, noise=None):
+        seen.setdefault(current[0], []).append((np.asarray(x0).copy(), noise))
+        return original(self, runs, K, x0, T, noise)
+
+    monkeypatch.setattr(Problem, "rollouts", record)
+    current = ["nelder-mead"]
+    a = benchmark.run_benchmark(_config("spread+noisy", methods=[{"name": "nelder-mead"}],
+                                        seeds=[0], runs=1, starts=["k_lin"], budget=6000))
+    current[0] = "random-search"
+    b = benchmark.run_benchmark(_config("spread+noisy", methods=[{"name": "random-search"}],
+                                        seeds=[0], runs=1, starts=["k_lin"], budget=6000))
+
+    def stream(name):
+        x0 = np.concatenate([x for x, _ in seen[name]])
+        sensor = np.concatenate([n[0] for _, n in seen[name]])
+        process = np.concatenate([n[1] for _, n in seen[name]])
+        return x0, sensor, process
+
+    for x, y in zip(stream("nelder-mead"), stream("random-search"), strict=True):
+        k = min(len(x), len(y))
+        assert k >= 8
+        np.testing.assert_array_equal(x[:k], y[:k])
+    x0 = stream("nelder-mead")[0]
+    assert len(np.unique(x0, axis=0)) == len(x0)  # one fresh draw per rollout
+    states = a.tasks[0].states
+    np.testing.assert_array_equal(states, b.tasks[0].states)
+    c = task("cartpole-analytic")
+    initial = initial_of(ConditionConfig(name="s", initial=InitialConfig(kind="box")),
+                         np.array(c.x0), np.array(c.spread))
+    np.testing.assert_array_equal(states, evaluation_set(initial, 8))
+
+
+def test_noise_never_enters_c_or_the_verdict():
+    quiet = benchmark.run_benchmark(_config("spread", methods=[{"name": "random-search"}],
+                                            seeds=[0], runs=1, budget=6000))
+    noisy = benchmark.run_benchmark(_config("spread+noisy", methods=[{"name": "random-search"}],
+                                            seeds=[0], runs=1, budget=6000))
+    q, n = quiet.tasks[0], noisy.tasks[0]
+    assert (q.c_lin, q.c_star) == (n.c_lin, n.c_star)
+    np.testing.assert_array_equal(q.k_lin, n.k_lin)
+    # the noisy runs' final gains judged on the noise-free problem give their recorded costs
+    plant = task("cartpole-analytic").build()
+    A, B = linearize(plant)
+    from hybridpg_mj.verdict import plant_local_model
+
+    problem = Problem.shared(plant, np.eye(4), np.eye(1), n.states, 1,
+                             plant_local_model(plant, A, B))
+    K = n.runs[0].K_final
+    judged = problem.judge(np.zeros(len(K), dtype=int), K)
+    np.testing.assert_array_equal(judged.cost, n.runs[0].final_cost)
+    assert list(judged.outcome) == list(n.runs[0].outcome)
+
+
+def test_a_wrong_model_is_the_one_k_lin_and_the_model_informed_methods_get(monkeypatch):
+    got = []
+    original = benchmark.batched_runs
+
+    def capture(spec, problem, *args):
+        got.append(problem.linear_model)
+        return original(spec, problem, *args)
+
+    monkeypatch.setattr(benchmark, "batched_runs", capture)
+    res = benchmark.run_benchmark(_config("spread+wrong", methods=[{"name": "zo-natural"}],
+                                          seeds=[0], runs=1, budget=4800))
+    card = task("cartpole-analytic")
+    A, B = linearize(card.build(model_error=card.wrong))  # the card's wrong model, here
+    k_wrong = lqr(A, B, np.eye(4), np.eye(1)).K
+    t = res.tasks[0]
+    np.testing.assert_array_equal(t.k_lin, k_wrong)
+    assert t.model["kind"] == "wrong"
+    (A_got, B_got), = got
+    np.testing.assert_array_equal(A_got[0], A)
+    np.testing.assert_array_equal(B_got[0], B)
+    A_true, _ = linearize(card.build())
+    assert not np.array_equal(A, A_true)

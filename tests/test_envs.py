@@ -58,8 +58,16 @@ def test_return_of_k_lin_is_minus_the_engine_cost(card):
     assert abs(-total - loop.cost[0]) <= 1e-12 * loop.cost[0]
 
 
+def _unbounded(env):
+    """``env`` with its action box opened (so that a push can leave the divergence bound
+    within a short horizon; the card's ±30 N never would)."""
+    loops = env.unwrapped._loops
+    loops.lo, loops.hi = np.full_like(loops.lo, -np.inf), np.full_like(loops.hi, np.inf)
+    return env
+
+
 def test_termination_never_pays():
-    env = envs.TaskEnv("cartpole", horizon=200)
+    env = _unbounded(envs.TaskEnv("cartpole", horizon=200))
     env.reset()
     total, done = 0.0, False
     while not done:
@@ -77,7 +85,8 @@ def test_vector_env_equals_single_envs_step_for_step():
     b, T = 4, 40
     vec = gym.make_vec("hybridpg/cartpole-v0", num_envs=b, vectorization_mode="vector_entry_point",
                        horizon=T)
-    singles = [envs.TaskEnv("cartpole", horizon=T) for _ in range(b)]
+    _unbounded(vec)
+    singles = [_unbounded(envs.TaskEnv("cartpole", horizon=T)) for _ in range(b)]
     sp = singles[0].spec_
     A, B = linearize(sp.plant)
     K = lqr(A, B, sp.Q, sp.R).K

@@ -2,7 +2,8 @@
 functions, read from the source with ``ast``):
 
     cli -> jobs -> (report, record) -> experiments -> methods -> envs -> core (plants,
-    control, rollout, verdict, search, bench) -> base (errors, jsonio, config, interrupts)
+    control, rollout, verdict, search, bench, conditions) -> base (errors, jsonio, config,
+    interrupts)
 
 ``files`` (the disk) is used by jobs, report, record and the command line, never by the
 experiments or the core.  No module imports itself back through others (no cycles), and the
@@ -17,7 +18,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "hybridpg_mj"
 BASE = {"__init__", "errors", "jsonio", "config", "interrupts"}
-CORE = {"plants", "control", "rollout", "verdict", "search", "bench"}
+CORE = {"plants", "control", "rollout", "verdict", "search", "bench", "conditions"}
 ALLOWED = {
     "base": {"base"},
     "core": {"base", "core"},

@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 
 import numpy as np
 import pytest
@@ -21,7 +20,8 @@ from hybridpg_mj.plants import task
 from hybridpg_mj.search import Problem
 from hybridpg_mj.verdict import plant_local_model
 
-PROTOCOL = ["cma-es", "nelder-mead", "powell", "random-search"]
+PROTOCOL = ["cma-es", "nelder-mead", "nelder-mead-adaptive", "powell", "random-search",
+            "ngopt", "tbpsa"]
 
 
 def test_registry_lists_every_built_in_method():
@@ -66,17 +66,20 @@ def test_samples_equal_the_transitions_asked_of_the_engine(name, cartpole, monke
     asked = []
     rollouts = Problem.rollouts
 
-    def counting(self, runs, K, x0, T):
+    def counting(self, runs, K, x0, T, noise=None):
         asked.append(len(K) * T)  # what the engine is asked for, counted here
-        return rollouts(self, runs, K, x0, T)
+        return rollouts(self, runs, K, x0, T, noise)
 
     monkeypatch.setattr(Problem, "rollouts", counting)
     spec = methods.load(name)
     K0 = np.repeat(cartpole[4][None], 3, axis=0)
     rngs = [np.random.default_rng(i) for i in range(3)]
-    budget = 40 * 100
-    res = runs.protocol_runs(spec, problem, K0, budget, 500, spec.settings(), rngs, 100,
-                                  "cartpole-analytic")
+    # NGOpt picks its MetaModel below ~700 evaluations, broken under numpy 2.4 (nevergrad
+    # #1612): give it a budget where it picks CMA-ES
+    budget = (800 if name == "ngopt" else 40) * 100
+    streams = [np.random.default_rng(10 + i) for i in range(3)]
+    res = runs.protocol_runs(spec, problem, K0, budget, spec.settings(), rngs, 100,
+                             "cartpole-analytic", streams)
     assert res.error == ["", "", ""]
     assert int(res.used.sum()) == sum(asked)
     assert np.all(res.used <= budget) and np.all(res.used > budget - 16 * 100)
@@ -110,8 +113,13 @@ def test_lockstep_batches_change_no_number(cartpole):
 
 
 PLUGIN = '''
-import numpy as np
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+
+import numpy as np
+
 from hybridpg_mj.methods.protocol import BudgetExhausted, MethodSpec
 
 
@@ -150,28 +158,79 @@ def greedy(oracle, K0, s, rng, callback):
             pass  # and asks again: beyond its budget
 
 
+def reset(oracle, K0, s, rng, callback):
+    """Sets the counter back after every request: spends far beyond its budget if it could."""
+    try:
+        for _ in range(1000):
+            oracle.cost(np.repeat(K0[None], 4, axis=0))
+            oracle.used = 0
+            oracle.budget = 10**12
+    except BudgetExhausted:
+        pass
+    return K0
+
+
+def own_simulator(oracle, K0, s, rng, callback):
+    import mujoco  # noqa: F401  (samples taken here would not be counted)
+
+    oracle.cost(K0)
+    return K0
+
+
+def pool(oracle, K0, s, rng, callback):
+    with ThreadPoolExecutor(4) as ex:
+        try:
+            list(ex.map(lambda k: oracle.cost(K0 * (1 + 1e-3 * k)), range(64)))
+        except BudgetExhausted:
+            pass
+    return K0
+
+
+def sleeper(oracle, K0, s, rng, callback):
+    oracle.cost(K0)
+    time.sleep(10**6)
+
+
+def exits(oracle, K0, s, rng, callback):
+    oracle.cost(K0)
+    os._exit(0)
+
+
+def hog(oracle, K0, s, rng, callback):
+    block = np.ones(10 * 2**30 // 8)  # 10 GB
+    return K0 + block[:1].sum() * 0
+
+
 SPEC = MethodSpec("shrink", "scales the gain down while that helps", solve, Settings)
 BROKEN = MethodSpec("broken", "raises", broken, Settings)
 WRONG = MethodSpec("wrong", "returns a wrong shape", wrong_shape, Settings)
 GREEDY = MethodSpec("greedy", "ignores the end of its budget", greedy, Settings)
+RESET = MethodSpec("reset", "resets its counter", reset, Settings)
+OWN = MethodSpec("own-simulator", "simulates on its own", own_simulator, Settings)
+POOL = MethodSpec("pool", "asks from a thread pool", pool, Settings)
+SLEEPER = MethodSpec("sleeper", "sleeps forever", sleeper, Settings)
+EXITS = MethodSpec("exits", "os._exit", exits, Settings)
+HOG = MethodSpec("hog", "allocates 10 GB", hog, Settings)
 '''
+
+METHODS = {"shrink": "SPEC", "broken": "BROKEN", "wrong": "WRONG", "greedy": "GREEDY",
+           "reset": "RESET", "own-simulator": "OWN", "pool": "POOL", "sleeper": "SLEEPER",
+           "exits": "EXITS", "hog": "HOG"}
 
 
 @pytest.fixture(scope="module")
 def plugin(tmp_path_factory):
-    """A distribution outside the package that registers three methods by entry points."""
+    """A distribution outside the package that registers methods by entry points (and one
+    whose module does not import)."""
     root = tmp_path_factory.mktemp("site")
     (root / "toy_methods.py").write_text(PLUGIN)
+    (root / "toy_broken_import.py").write_text("import a_module_that_does_not_exist\n")
     info = root / "toy_methods-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: toy-methods\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text(textwrap.dedent("""\
-        [hybridpg.methods]
-        shrink = toy_methods:SPEC
-        broken = toy_methods:BROKEN
-        wrong = toy_methods:WRONG
-        greedy = toy_methods:GREEDY
-        """))
+    lines = [f"{k} = toy_methods:{v}" for k, v in METHODS.items()]
+    (info / "entry_points.txt").write_text(
+        "[hybridpg.methods]\n" + "\n".join(lines) + "\nno-import = toy_broken_import:SPEC\n")
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     return env
@@ -182,29 +241,53 @@ def _hybridpg(args, env):
                           text=True, env=env)
 
 
-def test_a_plug_in_runs_through_the_command_line(plugin, tmp_path):
-    listing = json.loads(_hybridpg(["methods", "--json"], plugin).stdout)
+def test_methods_lists_a_broken_plug_in_and_every_other(plugin):
+    p = _hybridpg(["methods", "--json"], plugin)
+    assert p.returncode == 0, p.stderr
+    listing = json.loads(p.stdout)
     assert listing["shrink"]["source"] == "toy-methods"
     assert listing["shrink"]["settings"]["shrink"]["default"] == 0.99
+    assert "a_module_that_does_not_exist" in listing["no-import"]["broken"]
+    assert set(methods.BUILT_IN) <= set(listing)
+
+
+def test_each_bad_plug_in_fails_only_its_own_runs(plugin, tmp_path):
     out = tmp_path / "out"
+    names = [*METHODS, "no-import"]
     p = _hybridpg(["benchmark", "--preset", "quick", "--quiet", "--out", str(out),
                    "--set", "tasks=[\"cartpole-analytic\"]", "--set", "budget=6000",
-                   "--set", 'methods=[{"name": "shrink"}, {"name": "broken"}, '
-                            '{"name": "wrong"}, {"name": "greedy"}]', "--set",
-                   "init_batch=512"], plugin)
-    assert p.returncode == 0, p.stderr
-    rows = {(r["method"], r["start"]): r
-            for r in json.loads((out / "summary.json").read_text())["leaderboard"]}
-    assert rows[("shrink", "k_lin")]["errors"] == 0
-    assert rows[("shrink", "k_lin")]["stabilised_rate"] == 1.0
-    # a broken method fails its own runs, with the error recorded; the others are unharmed
-    assert rows[("broken", "k_lin")]["errors"] == 2 and rows[("wrong", "box")]["errors"] == 2
+                   "--set", "methods=" + json.dumps([{"name": n} for n in names]),
+                   "--set", "init_batch=512", "--set", "time_limit_s=5",
+                   "--set", "memory_limit_gib=2"], plugin)
+    assert p.returncode == 3, p.stderr
+    assert p.stderr.count("\n") == 1 and "run(s) failed" in p.stderr
     import pyarrow.parquet as pq
 
     runs = pq.read_table(out / "runs.parquet").to_pylist()
-    errors = {r["error"] for r in runs if r["method"] == "broken"}
-    assert errors == {"ValueError: this method is broken"}
-    assert all("shape (3, 3)" in r["error"] for r in runs if r["method"] == "wrong")
-    assert all("beyond its budget of 6000" in r["error"] and r["samples"] <= 6000
-               for r in runs if r["method"] == "greedy")
-    assert all(r["outcome"] == "error" for r in runs if r["method"] != "shrink")
+    by = {}
+    for r in runs:
+        by.setdefault(r["method"], []).append(r)
+    assert all(r["error"] is None and r["stabilised"] for r in by["shrink"])
+    assert all(r["samples"] == 6000 for r in by["shrink"])
+
+    def reasons(name):
+        assert all(r["outcome"] == "error" for r in by[name]), name
+        return {r["error"] for r in by[name]}
+
+    assert reasons("broken") == {"ValueError: this method is broken"}
+    assert all("shape (3, 3)" in e for e in reasons("wrong"))
+    assert all("beyond its budget of 6000" in e for e in reasons("greedy"))
+    assert all("simulator of its own (mujoco)" in e for e in reasons("own-simulator"))
+    assert all("time limit of 5 s" in e for e in reasons("sleeper"))
+    assert all("worker process died (exit status 0)" in e for e in reasons("exits"))
+    assert all("MemoryError" in e or "died" in e for e in reasons("hog"))
+    assert all("a_module_that_does_not_exist" in e for e in reasons("no-import"))
+    # the counter is kept here: a reset changes nothing, the run ends at its budget
+    T = 600  # the cart-pole's search horizon: 4 gains a request, two requests fit in 6000
+    assert all(r["error"] is None and r["samples"] == 2 * 4 * T for r in by["reset"])
+    # a thread pool is served one request at a time, counted
+    assert all(r["error"] is None and r["samples"] <= 6000 for r in by["pool"])
+    md = (out / "leaderboard.md").read_text()
+    for name in names:
+        if name not in ("shrink", "reset", "pool"):
+            assert f"| {name} |" in md.split("## Failed runs")[1], name

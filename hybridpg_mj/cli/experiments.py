@@ -89,4 +89,13 @@ def cmd_experiment(name: str, args: argparse.Namespace) -> int:
         if outcome.companion is not None:
             side = experiments.load_entry_point(exp.companion.experiment)
             print(report.load(side.name).table(outcome.companion, out))
+    failed = exp.failed_runs(outcome.summary) if exp.failed_runs is not None else 0
+    if failed:
+        import sys
+
+        from hybridpg_mj.experiments.protocol import FAILED_RUNS
+
+        print(f"hybridpg {name}: {failed} run(s) failed, their reasons recorded in {out}/ "
+              f"(exit status {FAILED_RUNS})", file=sys.stderr)
+        return FAILED_RUNS
     return 0

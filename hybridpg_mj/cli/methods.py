@@ -18,14 +18,19 @@ def describe(name: str) -> dict:
     """A method's entry: where it comes from, whether it can run, its settings."""
     from hybridpg_mj import methods
     from hybridpg_mj.config import field_docs, to_dict
+    from hybridpg_mj.errors import InputError
 
     target, source = methods.registry()[name]
-    spec = methods.load(name)
-    default = spec.settings()
+    try:
+        spec = methods.load(name)
+        default = spec.settings()
+    except InputError as err:  # a plug-in that does not load: listed as broken, no more
+        return {"help": "", "source": source, "entry_point": target, "available": False,
+                "broken": " ".join(str(err).split()), "install": None}
     docs = field_docs(spec.settings_type)
     values = to_dict(default)
     return {"help": spec.help, "source": source, "entry_point": target,
-            "available": bool(spec.available()),
+            "available": bool(spec.available()), "broken": None,
             "install": f"pip install 'hybridpg_mj[{spec.requires}]'" if spec.requires else None,
             "vectorised": spec.batched is not None, "uses_env": spec.uses_env,
             "presets": sorted({"default", *spec.presets}),
@@ -42,6 +47,9 @@ def cmd_methods(args: argparse.Namespace) -> int:
         print(dumps(listing))
         return 0
     for name, d in listing.items():
+        if d["broken"]:
+            print(f"{name:<16} BROKEN: {d['broken']}")
+            continue
         state = "" if d["available"] else f"  (not installed: {d['install']})"
         print(f"{name:<16} {d['help']}{state}")
         print(f"{'':<16} {d['source']}: {d['entry_point']}; presets: {', '.join(d['presets'])}")

@@ -1,28 +1,34 @@
-"""The open benchmark: tasks × methods × starts × seeds, one evaluation for every method.
+"""The open benchmark: tasks × methods × starts × seeds under one condition, one evaluation
+for every method.
 
 Every method (:mod:`hybridpg_mj.methods`: the built-in policy search, the baselines, any
-plug-in) gets, on each task card, the same start gains, the same sample budget per run and
-the same oracle (the sampled cost over the task's search horizon; every transition counts).
-The starts are the paper's two: ``k_lin`` (the LQR gain of the plant's finite-difference
-linearisation, the hybrid) and ``box`` (a certified gain drawn from the task's model-free
-box, the same draws as ``hybridpg pendulum`` makes for the same seed).
+plug-in) gets, on each task card, the same start gains, the same sample budget per run, its
+library's or preset's default settings (the same rule for every method: nothing tuned per
+card), and the same oracle: the sampled cost over the task's search horizon from ``x0``
+drawn from the condition's distribution, with the condition's noise
+(:mod:`hybridpg_mj.conditions`; common random numbers across methods).  The
+starts are the paper's two: ``k_lin`` (the LQR gain of the condition's model, the hybrid)
+and ``box`` (a gain from the task's model-free box certified ``converged`` from every state
+of the evaluation set, the same draws as ``hybridpg pendulum`` makes for the same seed).
 
-Evaluation, uncounted and the same for all: each gain a method reports is judged by the
-verdict (``C(K)`` over ``verdict.horizon_s``), at most one report per ``eval_every``
-samples (the last in each window; the policy search reports every iteration, which is one
-window of its default preset, and is judged by its own search loop exactly as in
-``hybridpg pendulum``).  A run *stabilised* when the verdict on its final gain is
-``converged`` or ``slow``; its samples to 98 % are the samples at its first report whose
-``C(K_lin) − C(K)`` reaches 98 % of ``C(K_lin) − C*``; its final gap is ``(C(K_final) −
-C*) / C*``.  ``C*`` is the best known optimum: BFGS from ``K_lin``, then from the best
-final gain of any run if that is lower.
+Evaluation, uncounted and the same for all: every gain a method reports is judged by the
+verdict (``C(K)``: the mean cost over the evaluation set, noise-free; the worst class over
+its states); the policy search reports every iteration and is judged by its own search loop,
+exactly as in ``hybridpg pendulum``.  A run *stabilised* when the verdict on its final gain
+is ``converged`` or ``slow``; its *progress* at a report is the fraction of the available
+improvement ``C(K_lin) − C*`` it has reached; its samples to a target are the samples at its
+first report whose progress reaches it (:mod:`~hybridpg_mj.experiments.statistics`).
+``C*`` is the best known optimum of the mean cost: BFGS from the true plant's LQR gain, then
+from the best final gain of any run if that is lower.
 
 A method that raises, reports a wrong shape or a non-finite gain fails its own run with the
-error recorded (``error``); the other runs go on.
+error recorded (``error``); a plug-in's runs run in worker processes with a time and a
+memory limit (:mod:`~hybridpg_mj.methods.isolate`); the other runs go on.
 
-(About 430 lines: the config, the run over tasks and the leaderboard's metrics share the
+(About 470 lines: the config, the run over tasks and the leaderboard's metrics share the
 indexing of runs by task, method, start and seed; how one method's runs are run and judged
-is :mod:`hybridpg_mj.methods.runs`.)
+is :mod:`hybridpg_mj.methods.runs`, the statistics are
+:mod:`~hybridpg_mj.experiments.statistics`.)
 """
 
 from __future__ import annotations
@@ -36,23 +42,19 @@ from typing import Any
 
 import numpy as np
 
+from hybridpg_mj.conditions import ConditionConfig, rollout_stream
 from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import linearize
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments import pendulum
+from hybridpg_mj.experiments import statistics as st
 from hybridpg_mj.experiments.common import (
     ROW_BYTES,
     check_footprint,
     optimum_key,
     remembered_optimum,
 )
-from hybridpg_mj.experiments.outcomes import (
-    bootstrap_median,
-    median,
-    on_grid,
-    rate_intervals,
-    samples_to_fraction,
-)
+from hybridpg_mj.experiments.outcomes import median, rate_intervals
 from hybridpg_mj.experiments.protocol import (
     MAX_THREADS,
     Experiment,
@@ -65,21 +67,29 @@ from hybridpg_mj.experiments.task import (
     build_plant,
     check_search,
     check_verdict,
+    condition_task,
     lqr_gain,
     resolve_task,
     sample_box_gains,
 )
 from hybridpg_mj.methods import load as load_method
+from hybridpg_mj.methods import registry as method_registry
+from hybridpg_mj.methods.isolate import Limits, is_plug_in
 from hybridpg_mj.methods.protocol import MethodSpec
 from hybridpg_mj.methods.runs import ERROR, Runs, batched_runs, protocol_runs
 from hybridpg_mj.plants import TASKS
-from hybridpg_mj.plants.tasks import card_overrides, task_dims
+from hybridpg_mj.plants import task as task_card
+from hybridpg_mj.plants.tasks import task_dims
 from hybridpg_mj.search import Problem
 from hybridpg_mj.search.reference import best_known, multistart
 from hybridpg_mj.verdict import OUTCOMES, VerdictConfig, plant_local_model
 
 STARTS = ("k_lin", "box")
 """Where runs start: the hybrid's LQR gain, or a certified gain from the model-free box."""
+LEADERBOARD_TASKS = ("cartpole", "cartpole-analytic", "double-cartpole",
+                     "gym-inverted-double-pendulum")
+"""The cards that discriminate: each leaves at least 2 % of ``C(K_lin)`` to gain under its
+default distribution (``spread``), and K_lin stabilises from all of it (docs/benchmark.md)."""
 
 
 @dataclass(frozen=True)
@@ -103,10 +113,12 @@ class MethodChoice:
 
 
 DEFAULT_METHODS = (MethodChoice("zo"), MethodChoice("zo-plain"), MethodChoice("zo-natural"),
-                   MethodChoice("cma-es"), MethodChoice("nelder-mead"), MethodChoice("powell"),
+                   MethodChoice("cma-es"), MethodChoice("nelder-mead"),
+                   MethodChoice("nelder-mead-adaptive"), MethodChoice("powell"),
                    MethodChoice("random-search"))
-"""The three built-in searches and four external baselines (``sb3-ars``, which pulls torch
-and steps one environment at a time, is opt-in)."""
+"""The three built-in searches and five baselines of this package's own dependencies
+(nevergrad's ``ngopt`` and ``tbpsa`` need the ``ng`` extra, ``sb3-ars`` and ``sb3-ppo``
+the ``sb3`` extra: the leaderboard's sweep file names them)."""
 
 
 @dataclass(frozen=True)
@@ -115,8 +127,7 @@ class BenchmarkConfig:
 
     preset: str = "default"
     """Name of the preset the settings came from."""
-    tasks: tuple[str, ...] = ("cartpole", "double-cartpole", "gym-inverted-pendulum",
-                              "dmc-cartpole")
+    tasks: tuple[str, ...] = LEADERBOARD_TASKS
     """Task cards (``hybridpg plants``)."""
     methods: tuple[MethodChoice, ...] = DEFAULT_METHODS
     """The methods compared, each with its settings."""
@@ -124,22 +135,24 @@ class BenchmarkConfig:
     """Start gains: "k_lin" (the hybrid) and/or "box" (model-free)."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """Root seeds; each gives ``runs`` runs per task, method and start."""
-    runs: int = 4
+    runs: int = 1
     """Runs per seed, task, method and start."""
+    condition: ConditionConfig = field(default_factory=ConditionConfig)
+    """Initial distribution, model and noise (a name: ``paper``, ``spread``,
+    ``spread+wrong``, ``spread+noisy``, ...; :mod:`hybridpg_mj.conditions`)."""
     budget: int | None = None
     """Samples (transitions) per run; null: the budget of the default search preset on each
     task (M · rollouts per iteration · T: 576 000 on the cart-pole)."""
-    eval_every: int | None = None
-    """Judge at most one report per this many samples; null: one iteration of the default
-    preset on each task (4 800 on the cart-pole)."""
-    profile_tolerance: float = 0.01
-    """The performance profile counts runs within this fraction of C*."""
     threads: int | None = None
     """Rollout threads (None: the cores the process may run on)."""
     verdict: VerdictConfig = VerdictConfig()
     """How a gain is judged (``horizon_s``: each task card's unless set here)."""
     init_batch: int = 4096
     """Candidate model-free gains drawn per batch."""
+    time_limit_s: float = 60.0
+    """Seconds a plug-in's run may think in all (the engine's time not counted)."""
+    memory_limit_gib: float = 4.0
+    """Address space of a plug-in's worker process."""
     max_env_steps: float = 2e10
     """Refuse, before any work, a config whose estimated env-steps exceed this (about 9 h at
     600 k steps/s); raise it to run a larger one."""
@@ -158,7 +171,9 @@ class BenchmarkConfig:
         if len(set(titles)) != len(titles):
             raise InputError(f"two methods share a label: {titles} (set label)")
         for m in self.methods:
-            spec = load_method(m.name)
+            spec = method_spec(m.name)
+            if spec is None:
+                continue  # a plug-in that does not load: its runs fail with the reason
             if not spec.available():
                 raise InputError(f"method {m.name} needs pip install "
                                  f"'hybridpg_mj[{spec.requires}]'")
@@ -171,23 +186,27 @@ class BenchmarkConfig:
             raise InputError(f"seeds must be distinct integers >= 0, got {list(self.seeds)}")
         if not 1 <= self.runs <= 10_000:
             raise InputError(f"runs must be in [1, 10000], got {self.runs}")
-        for name in ("budget", "eval_every"):
-            v = getattr(self, name)
-            if v is not None and not 1 <= v <= 10**10:
-                raise InputError(f"{name} must be in [1, 1e10] samples (or null), got {v}")
-        if not 0 < self.profile_tolerance < 1:
-            raise InputError(f"profile_tolerance must be in (0, 1), got {self.profile_tolerance}")
+        if self.budget is not None and not 1 <= self.budget <= 10**10:
+            raise InputError(f"budget must be in [1, 1e10] samples (or null), got "
+                             f"{self.budget}")
         if self.threads is not None and not 1 <= self.threads <= MAX_THREADS:
             raise InputError(f"threads must be in [1, {MAX_THREADS}], got {self.threads}")
         if not 1 <= self.init_batch <= 1_000_000:
             raise InputError(f"init_batch must be in [1, 1e6], got {self.init_batch}")
+        if not 0 < self.time_limit_s <= 86_400:
+            raise InputError(f"time_limit_s must be in (0, 86400], got {self.time_limit_s}")
+        if not 0.25 <= self.memory_limit_gib <= 1024:
+            raise InputError(f"memory_limit_gib must be in [0.25, 1024], got "
+                             f"{self.memory_limit_gib}")
         self.verdict.validate()
+        self.condition.validate()
         check_footprint("benchmark", *self.footprint(), self.max_env_steps)
 
     def footprint(self) -> tuple[float, float]:
         """``(env-steps, peak memory in bytes)`` estimated from the settings: the search's
-        samples and about as many again for judging the reports; the largest batch of one
-        method's runs (they run together) and every run's reports."""
+        samples, and judging every reported gain from every state of the evaluation set
+        (about as many again per state); the largest batch of one method's runs (they run
+        together) and every run's reports."""
         runs = run_count(self)
         per_method = len(self.starts) * len(self.seeds) * self.runs
         budget = self.budget or 1_152_000
@@ -195,11 +214,14 @@ class BenchmarkConfig:
         for task in self.tasks:
             d = task_dims(task)[0] * task_dims(task)[1]
             for m in self.methods:
-                spec = load_method(m.name)
+                spec = method_spec(m.name)
+                if spec is None:
+                    continue
                 rows = max(rows, per_method * spec.rows(spec.settings(m.preset, m.settings), d))
-        reports = min(budget, budget // (self.eval_every or 4800) + 2) * (8 * 36 + 16)
-        memory = ROW_BYTES * (rows + self.init_batch) + runs * reports
-        return 2.0 * runs * budget, memory
+        states = 1 if self.condition.initial.kind == "dirac" else self.condition.initial.states
+        reports = min(budget, budget // 600 + 2) * (8 * 36 + 16)
+        memory = ROW_BYTES * (rows + self.init_batch + 2 * states * 36) + runs * reports
+        return (1.0 + states) * runs * budget, memory
 
 
 def quick_config() -> BenchmarkConfig:
@@ -217,7 +239,7 @@ CONFIG_PRESETS: dict[str, Callable[[], BenchmarkConfig]] = {
 
 @dataclass(frozen=True)
 class TaskResult:
-    """One task: its references and the runs of every method."""
+    """One task under the condition: its references and the runs of every method."""
 
     task: str
     c_lin: float
@@ -226,8 +248,13 @@ class TaskResult:
     k_star: np.ndarray
     k_star_start: str
     budget: int
-    eval_every: int
     T: int
+    states: np.ndarray
+    """``(m, n)`` the evaluation set."""
+    model: dict
+    """The condition's model (what ``K_lin`` and the model-informed methods got)."""
+    settings: dict
+    """Method title -> the settings it ran with on this task."""
     runs: list[Runs]
 
 
@@ -242,7 +269,8 @@ class BenchmarkResult:
 
 
 def task_config(config: BenchmarkConfig, task: str) -> pendulum.PendulumConfig:
-    """The pendulum config of ``task`` these runs share (its card's settings applied)."""
+    """The pendulum config of ``task`` these runs share (its x0, Q, R, box, verdict horizon
+    and budget: the default preset's on the card)."""
     layer: dict = {"plant": task, "runs": config.runs, "seeds": list(config.seeds),
                    "threads": config.threads, "init_batch": config.init_batch}
     verdict = {k: v for k, v in to_dict(config.verdict).items()
@@ -252,30 +280,32 @@ def task_config(config: BenchmarkConfig, task: str) -> pendulum.PendulumConfig:
     return build_config(pendulum.SPEC, "default", [layer])
 
 
-def method_settings(spec: MethodSpec, choice: MethodChoice, task: str, T: int) -> Any:
-    """The settings of ``choice`` on ``task``: a built-in's card settings under the user's,
-    and the task's search horizon ``T``."""
+def method_settings(spec: MethodSpec, choice: MethodChoice, T: int) -> Any:
+    """The settings of ``choice``: its preset with the user's overrides, the same on every
+    card (a built-in search gets the task's horizon ``T``)."""
     overrides = dict(choice.settings)
-    if spec.card_preset is not None:
-        card = card_overrides(TASKS[task], spec.card_preset).get("search", {})
-        overrides = {**card, **overrides}
+    if spec.batched is not None:
+        overrides.setdefault("T", T)
         overrides.pop("horizon_s", None)
-        overrides["T"] = T
     return spec.settings(choice.preset, overrides)
 
 
 def preflight(config: BenchmarkConfig) -> None:
-    """The checks that need each task's plant (its sizes and step): the verdict's horizons
-    and every built-in search's settings on it (a full frame has at most ``d`` directions)."""
+    """The checks that need each task's plant (its sizes and step): the verdict's horizons,
+    the condition's sizes and every built-in search's settings on it."""
     for task in config.tasks:
         n, p, dt = task_dims(task)
         tc = task_config(config, task)
         check_verdict(tc.verdict, dt)
+        spread = config.condition.initial.spread
+        if spread is not None and len(spread) != n:
+            raise InputError(f"condition.initial.spread has {len(spread)} entries; {task} has "
+                             f"n = {n} states")
         T = tc.search.for_step(dt).T
         for i, choice in enumerate(config.methods):
-            spec = load_method(choice.name)
-            if spec.card_preset is not None:
-                check_search(method_settings(spec, choice, task, T), n, p, dt,
+            spec = method_spec(choice.name)
+            if spec is not None and spec.batched is not None:
+                check_search(method_settings(spec, choice, T), n, p, dt,
                              f"methods[{i}].settings", f"method {choice.title} on {task}: ")
 
 
@@ -292,44 +322,61 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable | None = None
         tc = task_config(config, task)
         plant = build_plant(tc)
         A, B = linearize(plant)
-        tk, _ = resolve_task(tc, plant, A, B)
-        k_lin = lqr_gain(A, B, tk.Q, tk.R, f"plant {task}")
+        tk, k_fd = resolve_task(tc, plant, A, B)
+        cond = condition_task(config.condition, task_card(task), plant, tk.x0, A, B)
+        k_lin = lqr_gain(cond.A, cond.B, tk.Q, tk.R, f"the {cond.model['kind']} model of {task}")
         search = pendulum.search_for(tc.search, plant)
-        per_iteration = search.rollouts_per_iteration * search.T
-        budget = config.budget or search.M * per_iteration
-        every = config.eval_every or per_iteration
+        budget = config.budget or search.M * search.rollouts_per_iteration * search.T
         model = plant_local_model(plant, A, B, safety=tc.verdict.safety)
-        runs = len(config.starts) * len(config.seeds) * config.runs
-        problem = Problem.shared(plant, tk.Q, tk.R, tk.x0, runs, model, threads=tc.threads,
-                                 verdict=tc.verdict, linear_model=(A[None], B[None]))
-
-        def exact(K: np.ndarray, problem=problem) -> np.ndarray:
-            return problem.exact_cost(np.zeros(len(K), dtype=int), K)
-
-        c_lin = float(exact(k_lin[None])[0])
-        if not np.isfinite(c_lin):
-            raise InputError(f"K_lin does not stabilise {task} from its x0")
-        optimum, _ = remembered_optimum(optimum_key(plant, problem, k_lin, tc.k_star_scales,
-                                                    False),
-                                        functools.partial(multistart, exact, k_lin,
-                                                          tc.k_star_scales))
-        starts = start_gains(config, tc, problem, tk, k_lin)
         labels = np.array([s for s in config.starts for _ in config.seeds
                            for _ in range(config.runs)])
         seeds = np.array([seed for _ in config.starts for seed in config.seeds
                           for _ in range(config.runs)])
         index = np.array([j for _ in config.starts for _ in config.seeds
                           for j in range(config.runs)])
-        results = []
+        noise = config.condition.noise
+        problem = Problem.shared(
+            plant, tk.Q, tk.R, cond.states, len(labels), model, threads=tc.threads,
+            verdict=tc.verdict, linear_model=(cond.A[None], cond.B[None]),
+            initial=cond.initial, sensor=noise.sensor, process=noise.process,
+            streams=None if config.condition.is_paper else streams(labels, seeds, index))
+
+        def exact(K: np.ndarray, problem=problem) -> np.ndarray:
+            return problem.exact_cost(np.zeros(len(K), dtype=int), K)
+
+        c_lin = float(exact(k_lin[None])[0])
+        if not np.isfinite(c_lin):
+            raise InputError(f"K_lin does not stabilise {task} from every state of the "
+                             f"condition's evaluation set")
+        optimum, _ = remembered_optimum(optimum_key(plant, problem, k_fd, tc.k_star_scales,
+                                                    False),
+                                        functools.partial(multistart, exact, k_fd,
+                                                          tc.k_star_scales))
+        starts = start_gains(config, tc, problem, tk, k_lin)
+        results, settings = [], {}
         for choice in config.methods:
-            spec = load_method(choice.name)
-            settings = method_settings(spec, choice, task, search.T)
+            spec = method_spec(choice.name)
+            if spec is None:  # a plug-in that does not load fails its own runs
+                why = load_error(choice.name)
+                results.append(failed_runs(choice.title, starts, [why] * len(starts),
+                                           labels, seeds, index, problem))
+                settings[choice.title] = {"error": why}
+                stage += 1
+                if progress is not None:
+                    progress(Stage(stage, f"{task} {choice.title}"))
+                continue
+            s = method_settings(spec, choice, search.T)
+            settings[choice.title] = to_dict(s)
+            rngs = generators(labels, seeds, index)
             if spec.batched is not None:
-                res = batched_runs(spec, problem, starts, budget, settings,
-                                   generators(labels, seeds, index))
+                res = batched_runs(spec, problem, starts, budget, s, rngs)
             else:
-                res = protocol_runs(spec, problem, starts, budget, every, settings,
-                                    generators(labels, seeds, index), search.T, task)
+                target = method_registry()[choice.name][0] if is_plug_in(choice.name) else None
+                res = protocol_runs(spec, problem, starts, budget, s, rngs, search.T, task,
+                                    streams(labels, seeds, index), target=target,
+                                    limits=Limits(config.time_limit_s,
+                                                  int(config.memory_limit_gib * 2**30)),
+                                    condition=config.condition)
             results.append(dataclasses.replace(res, method=choice.title, start=labels,
                                                seed=seeds, run=index))
             stage += 1
@@ -340,9 +387,42 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable | None = None
         optimum = best_known(exact, optimum, finals, costs, "the final gain of run")
         tasks.append(TaskResult(task=task, c_lin=c_lin, c_star=optimum.cost, k_lin=k_lin,
                                 k_star=optimum.K, k_star_start=optimum.start, budget=budget,
-                                eval_every=every, T=search.T, runs=results))
+                                T=search.T, states=cond.states, model=cond.model,
+                                settings=settings, runs=results))
     return BenchmarkResult(config=config, tasks=tasks,
                            wall_time={"total_s": time.perf_counter() - t0})
+
+
+def method_spec(name: str) -> MethodSpec | None:
+    """The method ``name``; None for a plug-in that does not load (its runs fail with
+    :func:`load_error`); an :class:`InputError` for an unknown or a built-in one that
+    does not load."""
+    try:
+        return load_method(name)
+    except InputError:
+        if name in method_registry() and is_plug_in(name):
+            return None
+        raise
+
+
+def load_error(name: str) -> str:
+    """Why the plug-in ``name`` does not load (one line)."""
+    try:
+        load_method(name)
+    except InputError as err:
+        return str(err)
+    return ""
+
+
+def failed_runs(title: str, K0: np.ndarray, errors: list[str], labels, seeds, index,
+                problem: Problem) -> Runs:
+    """Runs that never started: each reports its start and fails with its error."""
+    from hybridpg_mj.methods.runs import judge_reports
+
+    reports = [[(0, np.array(K))] for K in K0]
+    res = judge_reports(title, problem, reports, np.zeros(len(K0), dtype=np.int64), errors,
+                        1)
+    return dataclasses.replace(res, method=title, start=labels, seed=seeds, run=index)
 
 
 _METHOD_OF = {"k_lin": "hybrid", "box": "model_free"}
@@ -354,6 +434,14 @@ def generators(starts: np.ndarray, seeds: np.ndarray, index: np.ndarray
     """Fresh generators of the runs (every method gets the same ones): run ``j`` of a seed
     and start has ``hybridpg pendulum``'s generator of that seed, method and run."""
     return [pendulum.run_generator(int(seed), _METHOD_OF[s], int(j))
+            for s, seed, j in zip(starts, seeds, index, strict=True)]
+
+
+def streams(starts: np.ndarray, seeds: np.ndarray, index: np.ndarray
+            ) -> list[np.random.Generator]:
+    """The runs' streams of ``x0`` and noise draws, fresh for every method (common random
+    numbers: :func:`~hybridpg_mj.conditions.rollout_stream`)."""
+    return [rollout_stream(int(seed), str(s), int(j))
             for s, seed, j in zip(starts, seeds, index, strict=True)]
 
 
@@ -377,104 +465,192 @@ def start_gains(config: BenchmarkConfig, tc, problem: Problem, tk, k_lin: np.nda
 # ----------------------------------------------------------------------------- metrics
 
 
+def _hits(t: TaskResult, r: Runs, i: int) -> np.ndarray:
+    return st.hits(r.samples[i], r.cost[i], t.c_lin, t.c_star)
+
+
+def _final_progress(t: TaskResult, r: Runs) -> np.ndarray:
+    return st.progress(r.final_cost, t.c_lin, t.c_star)
+
+
 def records(res: BenchmarkResult) -> list[dict]:
     """One record per run (``runs.parquet``)."""
     out = []
+    name = res.config.condition.name
     for t in res.tasks:
         for r in t.runs:
             final = r.final_cost
+            prog = _final_progress(t, r)
             for i in range(len(r.start)):
+                h = _hits(t, r, i)
                 out.append({
-                    "task": t.task, "method": r.method, "start": str(r.start[i]),
-                    "seed": int(r.seed[i]), "run": int(r.run[i]),
+                    "task": t.task, "condition": name, "method": r.method,
+                    "start": str(r.start[i]), "seed": int(r.seed[i]), "run": int(r.run[i]),
                     "outcome": str(r.outcome[i]), "stabilised": bool(r.stabilised[i]),
                     "final_cost": float(final[i]),
                     "final_gap": float((final[i] - t.c_star) / t.c_star),
-                    "samples": int(r.used[i]),
-                    "samples_to_98pct": samples_to_fraction(r.samples[i], r.cost[i],
-                                                            t.c_lin, t.c_star),
+                    "final_progress": float(prog[i]), "samples": int(r.used[i]),
+                    **{target_key(q): float(v) for q, v in zip(st.TARGETS, h, strict=True)},
                     "error": r.error[i] or None,
                     "K_final": np.ravel(r.K_final[i]).tolist()})
     return out
 
 
-def profile(res: BenchmarkResult, points: int = 60) -> list[dict]:
-    """The performance profile: per start, method and sample count (a log grid), the
-    fraction of runs over every task whose ``C(K) ≤ (1 + tol) C*``."""
-    tol = res.config.profile_tolerance
-    top = max(t.budget for t in res.tasks)
-    low = min(t.eval_every for t in res.tasks)
-    grid = np.unique(np.geomspace(low, top, points).round().astype(np.int64))
-    rows = []
-    methods = [m.title for m in res.config.methods]
-    for start in res.config.starts:
-        for method in methods:
-            hits, total = np.zeros(len(grid)), 0
-            for t in res.tasks:
-                r = next(x for x in t.runs if x.method == method)
-                for i in np.flatnonzero(r.start == start):
-                    c = on_grid(r.samples[i], r.cost[i], grid)
-                    hits += c <= (1 + tol) * t.c_star
-                    total += 1
-            rows += [{"start": start, "method": method, "samples": int(g),
-                      "fraction": float(h / total)} for g, h in zip(grid, hits, strict=True)]
-    return rows
+def target_key(q: float) -> str:
+    return f"samples_to_{q * 100:g}pct".replace(".", "_")
+
+
+def curves(res: BenchmarkResult) -> list[dict]:
+    """Every judged report of every run (``curves.parquet``): its samples, ``C(K)`` and
+    progress."""
+    out = []
+    name = res.config.condition.name
+    for t in res.tasks:
+        for r in t.runs:
+            for i in range(len(r.start)):
+                prog = st.progress(r.cost[i], t.c_lin, t.c_star)
+                for k, (s, c) in enumerate(zip(r.samples[i], r.cost[i], strict=True)):
+                    out.append({"task": t.task, "condition": name, "method": r.method,
+                                "start": str(r.start[i]), "seed": int(r.seed[i]),
+                                "run": int(r.run[i]), "report": k, "samples": int(s),
+                                "cost": float(c), "progress": float(prog[k])})
+    return out
 
 
 def leaderboard(res: BenchmarkResult) -> list[dict]:
-    """Per task, method and start: rates with Wilson intervals, medians with bootstrap ones.
-
-    A median of runs of which half or more never reached 98 % (or failed) is infinite:
-    ``null`` in JSON, beside ``reached_98pct_rate`` (or ``stabilised_rate``) below 1/2."""
+    """Per task, method and start: rates with Wilson intervals; samples to 98 % as a median
+    with its order-statistic interval (its exact coverage beside it) and COCO's expected
+    running time; the share of runs that reached each target; the final gap's median."""
     rows = []
     for t in res.tasks:
-        boot = np.random.default_rng(np.random.SeedSequence(res.config.seeds[0],
-                                                            spawn_key=(4,)))
         for r in t.runs:
             final = r.final_cost
             gap = (final - t.c_star) / t.c_star
-            s98 = np.array([samples_to_fraction(r.samples[i], r.cost[i], t.c_lin, t.c_star)
-                            for i in range(len(r.start))])
+            h = np.array([_hits(t, r, i) for i in range(len(r.start))])  # (runs, targets)
+            k98 = st.TARGETS.index(0.98)
             for start in res.config.starts:
                 sel = r.start == start
                 iv = rate_intervals(r.stabilised[sel], r.outcome[sel].astype(str))
+                lo, hi, cover = st.median_interval(h[sel, k98])
+                glo, ghi, _ = st.median_interval(gap[sel])
+                errs = [r.error[i] for i in np.flatnonzero(sel) if r.error[i]]
                 rows.append({
-                    "task": t.task, "method": r.method, "start": start,
-                    "runs": int(sel.sum()),
+                    "task": t.task, "condition": res.config.condition.name,
+                    "method": r.method, "start": start, "runs": int(sel.sum()),
                     "stabilised_rate": float(r.stabilised[sel].mean()),
                     "stabilised_lo": iv["stabilised_rate"][0],
                     "stabilised_hi": iv["stabilised_rate"][1],
                     "certified_rate": float((r.outcome[sel] == "converged").mean()),
                     "certified_lo": iv["certified_rate"][0],
                     "certified_hi": iv["certified_rate"][1],
-                    "reached_98pct_rate": float(np.isfinite(s98[sel]).mean()),
-                    "samples_to_98pct": median(s98[sel]),
-                    **_interval("samples_to_98pct", bootstrap_median(s98[sel], boot)),
-                    "final_gap": median(gap[sel]),
-                    **_interval("final_gap", bootstrap_median(gap[sel], boot)),
-                    "errors": int(sum(1 for i in np.flatnonzero(sel) if r.error[i])),
+                    **{f"reached_{target_key(q)[11:]}_rate": float(np.isfinite(h[sel, k]).mean())
+                       for k, q in enumerate(st.TARGETS)},
+                    "samples_to_98pct": median(h[sel, k98]),
+                    "samples_to_98pct_lo": lo, "samples_to_98pct_hi": hi,
+                    "samples_to_98pct_coverage": cover,
+                    "ert_98pct": st.ert(h[sel, k98], r.used[sel]),
+                    "final_gap": median(gap[sel]), "final_gap_lo": glo, "final_gap_hi": ghi,
+                    "errors": len(errs), "error": errs[0] if errs else None,
                 })
     return rows
 
 
-def _interval(name: str, iv: list[float]) -> dict:
-    return {f"{name}_lo": iv[0], f"{name}_hi": iv[1]}
+def sample_grid(res: BenchmarkResult, points: int = 60) -> np.ndarray:
+    """A log grid of sample counts from the smallest rollout to the largest budget."""
+    low = min(t.T for t in res.tasks)
+    top = max(t.budget for t in res.tasks)
+    return np.unique(np.geomspace(low, top, points).round().astype(np.int64))
+
+
+def run_lengths(res: BenchmarkResult) -> list[dict]:
+    """Run-length distributions (``rld.parquet``): per task (and ``"all"`` pooled), start,
+    method and target (and ``"all"`` pooled over the targets), the fraction of (run,
+    target) pairs reached within each sample count of :func:`sample_grid`."""
+    grid = sample_grid(res)
+    rows = []
+    for start in res.config.starts:
+        for m in res.config.methods:
+            per_task = {}
+            for t in res.tasks:
+                r = next(x for x in t.runs if x.method == m.title)
+                sel = np.flatnonzero(r.start == start)
+                per_task[t.task] = np.array([_hits(t, r, i) for i in sel])
+            groups = {**per_task, "all": np.concatenate(list(per_task.values()))}
+            for task, h in groups.items():
+                for k, q in enumerate((*st.TARGETS, "all")):
+                    hk = h if q == "all" else h[:, k]
+                    frac = st.ecdf(hk, grid)
+                    rows += [{"task": task, "condition": res.config.condition.name,
+                              "start": start, "method": m.title,
+                              "target": "all" if q == "all" else f"{100 * q:g}",
+                              "samples": int(g), "fraction": float(f)}
+                             for g, f in zip(grid, frac, strict=True)]
+    return rows
+
+
+AGGREGATE_KEY = 9
+"""``SeedSequence(seeds[0], spawn_key=(9,))``: the aggregates' bootstrap resamples."""
+
+
+def aggregates(res: BenchmarkResult, reps: int = 2000) -> list[dict]:
+    """Per start and method, across the tasks: the IQM of the runs' scores (final progress
+    clipped to [−1, 1]) with a stratified-bootstrap 95 % interval, and the probability that
+    it improves on each other method (``P(X > Y)``, its interval likewise)."""
+    rng = np.random.default_rng(np.random.SeedSequence(res.config.seeds[0],
+                                                       spawn_key=(AGGREGATE_KEY,)))
+    out = []
+    for start in res.config.starts:
+        scores = {}
+        for m in res.config.methods:
+            scores[m.title] = {}
+            for t in res.tasks:
+                r = next(x for x in t.runs if x.method == m.title)
+                scores[m.title][t.task] = st.score(_final_progress(t, r))[r.start == start]
+        for m in scores:
+            lo, hi = st.stratified_bootstrap(st.iqm, [scores[m]], rng, reps)
+            row = {"condition": res.config.condition.name, "start": start, "method": m,
+                   "iqm": st.iqm(scores[m]), "iqm_lo": lo, "iqm_hi": hi,
+                   "improves_on": {}}
+            for other in scores:
+                if other == m:
+                    continue
+                p = st.probability_of_improvement(scores[m], scores[other])
+                plo, phi = st.stratified_bootstrap(st.probability_of_improvement,
+                                                   [scores[m], scores[other]], rng,
+                                                   max(200, reps // 10))
+                row["improves_on"][other] = [p, plo, phi]
+            out.append(row)
+    return out
+
+
+def error_list(res: BenchmarkResult) -> list[dict]:
+    """Every failed run's reason: task, method, start, seed, run, error."""
+    return [{"task": t.task, "method": r.method, "start": str(r.start[i]),
+             "seed": int(r.seed[i]), "run": int(r.run[i]), "error": r.error[i]}
+            for t in res.tasks for r in t.runs for i in range(len(r.start)) if r.error[i]]
 
 
 def summary(res: BenchmarkResult) -> dict:
-    """The ``summary.json`` object: each task's references and the leaderboard."""
+    """The ``summary.json`` object: each task's references and settings, the leaderboard,
+    the aggregates across tasks and every failed run's reason."""
     return {
-        "tasks": {t.task: {"c_lin": t.c_lin, "c_star": t.c_star, "k_lin": t.k_lin,
-                           "k_star": t.k_star, "k_star_start": t.k_star_start,
-                           "budget": t.budget, "eval_every": t.eval_every, "T": t.T}
+        "condition": to_dict(res.config.condition),
+        "tasks": {t.task: {"c_lin": t.c_lin, "c_star": t.c_star,
+                           "available_improvement": (t.c_lin - t.c_star) / t.c_lin,
+                           "k_lin": t.k_lin, "k_star": t.k_star,
+                           "k_star_start": t.k_star_start, "budget": t.budget, "T": t.T,
+                           "evaluation_states": t.states, "model": t.model,
+                           "settings": t.settings}
                   for t in res.tasks},
         "methods": [m.title for m in res.config.methods],
         "starts": list(res.config.starts),
         "seeds": list(res.config.seeds),
         "runs": res.config.runs,
         "outcomes": [*OUTCOMES, ERROR],
-        "profile_tolerance": res.config.profile_tolerance,
+        "targets": list(st.TARGETS),
         "leaderboard": leaderboard(res),
+        "aggregates": aggregates(res),
+        "errors": error_list(res),
     }
 
 
@@ -492,7 +668,7 @@ def task_budget(config: BenchmarkConfig, task: str) -> int:
     if config.budget is not None:
         return config.budget
     tc = task_config(config, task)
-    search = pendulum.search_for(tc.search, build_plant(tc))
+    search = tc.search.for_step(task_dims(task)[2])
     return search.M * search.rollouts_per_iteration * search.T
 
 
@@ -517,7 +693,11 @@ def sweep_rows(summary: dict) -> list[dict]:
 SPEC = Experiment(
     name="benchmark", help="the leaderboard: tasks x methods x starts x seeds",
     config_type=BenchmarkConfig, presets=CONFIG_PRESETS, run=run_benchmark,
-    summarise=summary, out_name=lambda c: f"benchmark-{c.preset}", preflight=preflight,
+    summarise=summary,
+    out_name=lambda c: f"benchmark-{c.preset}"
+                       + ("" if c.condition.name == "paper" else f"-{c.condition.name}"),
+    preflight=preflight,
+    failed_runs=lambda s: len(s["errors"]),
     iterations=lambda c: len(c.tasks) * len(c.methods),
     shortcuts=(Shortcut("--runs", "runs", "runs per seed, task, method and start",
                         bounds=(1, 10_000)),

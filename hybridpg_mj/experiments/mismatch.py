@@ -88,6 +88,9 @@ class MismatchConfig(PlantRunConfig):
 
     def validate(self) -> None:
         self.validate_plant_run()
+        if not self.task.condition.is_paper:
+            raise InputError("task.condition: mismatch builds its own models from the card's "
+                             "x0; conditions apply to hybridpg pendulum and benchmark")
         for name in self.parameters:
             if name not in FACTORS:
                 raise InputError(f"parameters: {name!r} is not one of {', '.join(FACTORS)}")

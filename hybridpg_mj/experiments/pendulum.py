@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridpg_mj.conditions import rollout_stream
 from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import linearize
 from hybridpg_mj.errors import InputError
@@ -83,10 +84,12 @@ from hybridpg_mj.experiments.task import (  # noqa: F401  (PendulumConfig's sub-
     Task,
     TaskConfig,
     build_plant,
+    condition_task,
     default_search,
     linear_model,
     lqr_gain,
     pin_model,
+    plant_card,
     plant_name,
     plant_notices,
     plant_preflight,
@@ -134,6 +137,10 @@ class PendulumConfig(PlantRunConfig):
             raise InputError(f"linear_model must be one of {', '.join(LINEAR_MODELS)}, got "
                              f"{self.linear_model!r}")
         self.model_error.validate()
+        if self.task.condition.model.kind != "exact" and self.linear_model != "fd":
+            raise InputError(f"task.condition.model ({self.task.condition.model.kind}) and "
+                             f"linear_model ({self.linear_model}) both choose K_lin's model: "
+                             f"set one")
         if not self.model_error.exact and self.linear_model != "nominal":
             raise InputError("model_error applies to linear_model = 'nominal' only (the "
                              "simulated plant is never changed)")
@@ -205,6 +212,17 @@ def run_generator(seed: int, method: str, run: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=spawn_key(method, run)))
 
 
+START_OF = {"hybrid": "k_lin", "model_free": "box"}
+"""Each method's start, as the benchmark names it (its rollout streams are the same)."""
+
+
+def run_streams(seeds, runs: int) -> list[np.random.Generator]:
+    """The runs' streams of ``x0`` and noise draws, ordered as the runs (method, seed, run):
+    the benchmark's for the same start, seed and run (common random numbers)."""
+    return [rollout_stream(seed, START_OF[method], j)
+            for method in METHODS for seed in seeds for j in range(runs)]
+
+
 def run_pendulum(
     config: PendulumConfig, progress: Callable[[Iteration], None] | None = None
 ) -> PendulumResult:
@@ -218,22 +236,34 @@ def run_pendulum(
     tk, k_fd = resolve_task(config, plant, A_true, B_true)
     Q, R = tk.Q, tk.R
     s = search_for(config.search, plant)
-    A, B, id_samples = linear_model(config, plant, A_true, B_true)
-    k_lin = lqr_gain(A, B, Q, R, f"the {config.linear_model} linear model of {name}")
+    condition = config.task.condition
+    cond = condition_task(condition, plant_card(config), plant, tk.x0, A_true, B_true,
+                          config.integrator)
+    if condition.model.kind == "exact":
+        A, B, id_samples = linear_model(config, plant, A_true, B_true)
+        what = f"the {config.linear_model} linear model of {name}"
+    else:  # validate() refused a linear_model beside it
+        A, B, id_samples = cond.A, cond.B, cond.samples
+        what = f"the {condition.model.kind} model of {name}"
+    k_lin = lqr_gain(A, B, Q, R, what)
     runs, seeds = config.runs, config.root_seeds
     block = runs * len(seeds)  # runs per method, seed-major within a method
     model = plant_local_model(plant, A_true, B_true, safety=config.verdict.safety)
-    problem = Problem.shared(plant, Q, R, tk.x0, 2 * block, model,
-                             threads=config.threads, verdict=config.verdict,
-                             linear_model=(A[None], B[None]))
+    problem = Problem.shared(
+        plant, Q, R, cond.states, 2 * block, model, threads=config.threads,
+        verdict=config.verdict, linear_model=(A[None], B[None]), initial=cond.initial,
+        sensor=condition.noise.sensor, process=condition.noise.process,
+        streams=None if condition.is_paper else run_streams(seeds, runs))
 
     def exact(K: np.ndarray) -> np.ndarray:
         return problem.exact_cost(np.zeros(len(K), dtype=int), K)
 
     c_lin = float(exact(k_lin[None])[0])
     if not np.isfinite(c_lin):
-        raise InputError(f"K_lin does not stabilise {name} from x0 = {tk.x0.tolist()} "
-                         f"(set task.x0 closer to the equilibrium)")
+        where = (f"x0 = {tk.x0.tolist()}" if len(cond.states) == 1 else
+                 f"every state of the evaluation set of condition {condition.name}")
+        raise InputError(f"K_lin does not stabilise {name} from {where} (set task.x0 closer "
+                         f"to the equilibrium, or a smaller spread)")
     start = k_lin if config.linear_model == "fd" else k_fd
     optimum, _ = remembered_optimum(
         optimum_key(plant, problem, start, config.k_star_scales, config.k_star_always),

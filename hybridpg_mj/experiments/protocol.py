@@ -15,13 +15,19 @@ file and ``--set`` always win.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hybridpg_mj.config import from_dict, load_file, nest, overrides_to_dict, to_dict
+from hybridpg_mj.config import (  # noqa: F401  (identifier: the experiments' name rule)
+    from_dict,
+    identifier,
+    load_file,
+    nest,
+    overrides_to_dict,
+    to_dict,
+)
 from hybridpg_mj.errors import InputError
 
 
@@ -44,6 +50,12 @@ class Shortcut:
     """The value names a file that must exist (stored as an absolute path)."""
     bounds: tuple[int, int] | None = None
     """Inclusive range of an integer value, checked when the flag is parsed."""
+
+
+FAILED_RUNS = 3
+"""The exit status of a command whose results are written but some of whose runs failed
+(a method that raised, hung, died or broke the protocol), as ``hybridpg sweep``'s for
+failed units."""
 
 
 @dataclass(frozen=True)
@@ -75,6 +87,9 @@ class Experiment:
     """Whether ``--rerun`` can record this experiment (:mod:`hybridpg_mj.record`)."""
     companion: Companion | None = None
     sweep: Sweepable | None = None
+    failed_runs: Callable[[Mapping], int] | None = None
+    """``failed_runs(summary)``: runs whose method broke the protocol (the command then
+    exits with :data:`FAILED_RUNS`, its results written); ``None``: none can."""
     preflight: Callable[[Any], None] | None = None
     """``preflight(config)``: the checks that need more than the config (its plant's sizes
     and step), made before any work, in a run and in ``--print-config`` alike."""
@@ -189,19 +204,6 @@ def default_out(exp: Experiment, config: Any) -> Path:
 def config_document(exp: Experiment, config: Any) -> dict:
     """The ``config.json`` object: ``{"experiment": name, **config}``."""
     return {"experiment": exp.name, **to_dict(config)}
-
-
-_IDENTIFIER = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
-
-
-def identifier(text: str, what: str) -> str:
-    """``text`` if it is a plain name (letters, digits, ``_.+-``, no path separator, not
-    ``..``), else an :class:`InputError` naming ``what``: names that become parts of a
-    default output path."""
-    if not _IDENTIFIER.fullmatch(text) or ".." in text:
-        raise InputError(f"{what} must be a plain name (letters, digits, _ . + -), got "
-                         f"{text!r}")
-    return text
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridpg_mj.conditions import (
+    ConditionConfig,
+    Initial,
+    evaluation_set,
+    initial_of,
+)
 from hybridpg_mj.control import LQRError, identify_least_squares, lqr
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.protocol import Shortcut, identifier
@@ -57,8 +63,13 @@ class TaskConfig:
     keyframe: str | None = None
     """MuJoCo plants: the keyframe whose qpos is the equilibrium guess (null: the one named
     "equilibrium" if the model has it, else qpos0)."""
+    condition: ConditionConfig = field(default_factory=ConditionConfig)
+    """The initial distribution around ``x0``, the model ``K_lin`` comes from and the
+    rollouts' noise (a name: ``paper``, ``spread``, ``spread+noisy``, ...;
+    :mod:`hybridpg_mj.conditions`); ``hybridpg pendulum`` only."""
 
     def validate(self) -> None:
+        self.condition.validate()
         for name in ("x0", "q", "r"):
             v = getattr(self, name)
             if v is not None and not all(math.isfinite(e) for e in v):
@@ -345,6 +356,52 @@ def plant_preflight(config) -> None:
     check_task(config.task, n, p, f"plant {config.model or config.plant}")
     check_search(config.search, n, p, dt)
     check_verdict(config.verdict, dt)
+
+
+@dataclass(frozen=True)
+class Conditioned:
+    """A task under a condition (:mod:`~hybridpg_mj.conditions`)."""
+
+    initial: Initial
+    """The distribution the rollouts' ``x0`` are drawn from."""
+    states: np.ndarray
+    """``(m, n)`` the evaluation set (the verdict's and ``C(K)``'s states)."""
+    A: np.ndarray
+    B: np.ndarray
+    """The condition's linear model (``K_lin``'s, and the model-informed methods')."""
+    samples: int
+    """Plant samples the model cost (``identified``), counted in each hybrid run."""
+    model: dict
+    """What the model is, for the results."""
+
+
+IDENTIFICATION_KEY = 8
+"""``SeedSequence(0, spawn_key=(8,))``: an ``identified`` model's excitation and noise (a
+property of the task and its condition, the same for every method and seed)."""
+
+
+def condition_task(cond: ConditionConfig, card: TaskCard, plant: Plant, x0: np.ndarray,
+                   A_true: np.ndarray, B_true: np.ndarray,
+                   integrator: str | None = None) -> Conditioned:
+    """Resolve ``cond`` on a task whose card, plant, ``x0`` and true linearisation these are."""
+    initial = initial_of(cond, x0, np.array(card.default_spread(x0)))
+    states = evaluation_set(initial, cond.initial.states)
+    m = cond.model
+    if m.kind == "exact":
+        return Conditioned(initial, states, A_true, B_true, 0, {"kind": "exact"})
+    if m.kind == "identified":
+        rng = np.random.default_rng(np.random.SeedSequence(0, spawn_key=(IDENTIFICATION_KEY,)))
+        A, B = identify_least_squares(plant, rng, samples=m.samples, scale=m.scale,
+                                      noise=m.noise)
+        return Conditioned(initial, states, A, B, m.samples,
+                           {"kind": "identified", "samples": m.samples, "scale": m.scale,
+                            "noise": m.noise})
+    from hybridpg_mj.control import linearize as lin
+
+    errors = m.errors if m.errors is not None else card.wrong
+    A, B = lin(card.build(integrator=integrator, model_error=errors))
+    return Conditioned(initial, states, A, B, 0,
+                       {"kind": "wrong", "errors": dataclasses.asdict(errors)})
 
 
 def plant_name(config) -> str:

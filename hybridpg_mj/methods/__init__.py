@@ -30,9 +30,13 @@ BUILT_IN: dict[str, str] = {
     "zo-natural": "hybridpg_mj.methods.zo:ZO_NATURAL",
     "cma-es": "hybridpg_mj.methods.baselines:CMA_ES",
     "nelder-mead": "hybridpg_mj.methods.baselines:NELDER_MEAD",
+    "nelder-mead-adaptive": "hybridpg_mj.methods.baselines:NELDER_MEAD_ADAPTIVE",
     "powell": "hybridpg_mj.methods.baselines:POWELL",
     "random-search": "hybridpg_mj.methods.baselines:RANDOM_SEARCH",
-    "sb3-ars": "hybridpg_mj.methods.ars:SB3_ARS",
+    "ngopt": "hybridpg_mj.methods.nevergrad:NGOPT",
+    "tbpsa": "hybridpg_mj.methods.nevergrad:TBPSA",
+    "sb3-ars": "hybridpg_mj.methods.sb3:SB3_ARS",
+    "sb3-ppo": "hybridpg_mj.methods.sb3:SB3_PPO",
 }
 """The methods this package ships: name -> ``"module:attribute"`` of its MethodSpec."""
 

@@ -31,20 +31,22 @@ FAILED_COST = 1e30
 
 
 class Incumbent:
-    """The best gain evaluated so far and its sampled cost (what every baseline reports)."""
+    """The best gain evaluated so far and its sampled cost (what every baseline reports,
+    at every evaluation that improves it: the benchmark resolves each sample)."""
 
-    def __init__(self, oracle: Oracle, K0: np.ndarray):
-        self.oracle = oracle
+    def __init__(self, oracle: Oracle, K0: np.ndarray, callback: Callable[[np.ndarray], None]):
+        self.oracle, self.callback = oracle, callback
         self.K = np.array(K0, dtype=float)
         self.cost = np.inf
 
     def costs(self, K: np.ndarray) -> np.ndarray:
-        """Finite sampled costs ``(b,)`` of ``K: (b, p, n)``; keeps the best."""
+        """Finite sampled costs ``(b,)`` of ``K: (b, p, n)``; keeps and reports the best."""
         c = np.asarray(self.oracle.cost(K), dtype=float)
         c = np.where(np.isfinite(c), c, FAILED_COST)
         best = int(np.argmin(c))
         if c[best] < self.cost:
             self.K, self.cost = np.array(K[best]), float(c[best])
+            self.callback(self.K)
         return c
 
     def flat(self, k: np.ndarray) -> float:
@@ -63,12 +65,18 @@ class CMASettings:
     """CMA-ES (Hansen's ``cma``)."""
 
     sigma: float = 0.1
-    """Initial step size, relative to the start gain's rms entry."""
+    """Initial step size: a fraction of each entry of the start gain (``CMA_stds = |K0|``;
+    a zero entry gets the rms entry), or of the rms entry when ``scales="isotropic"``."""
+    scales: str = "per-coordinate"
+    """``"per-coordinate"`` (each entry's own scale) or ``"isotropic"`` (one scale)."""
     popsize: int = 0
     """Candidates per generation (0: cma's default 4 + 3 ln d)."""
 
     def validate(self) -> None:
         positive("sigma", self.sigma)
+        if self.scales not in ("per-coordinate", "isotropic"):
+            raise ValueError(f"scales must be 'per-coordinate' or 'isotropic', got "
+                             f"{self.scales!r}")
         if self.popsize < 0 or self.popsize == 1:
             raise ValueError(f"popsize must be 0 (default) or >= 2, got {self.popsize}")
 
@@ -77,18 +85,22 @@ def cma_es(oracle: Oracle, K0: np.ndarray, s: CMASettings, rng: np.random.Genera
            callback: Callable[[np.ndarray], None]) -> np.ndarray:
     import cma
 
-    inc = Incumbent(oracle, K0)
+    inc = Incumbent(oracle, K0, callback)
     opts = {"randn": lambda *shape: rng.standard_normal(shape), "seed": float("nan"),
             "verbose": -9, "verb_log": 0, "verb_disp": 0, "maxfevals": np.inf,
             "tolfun": 0.0, "tolfunhist": 0.0, "tolx": 1e-14}
     if s.popsize:
         opts["popsize"] = s.popsize
-    es = cma.CMAEvolutionStrategy(np.ravel(K0), s.sigma * scale(K0), opts)
+    k0 = np.ravel(K0).astype(float)
+    if s.scales == "per-coordinate":
+        opts["CMA_stds"] = np.where(k0 != 0, np.abs(k0), scale(K0))
+        es = cma.CMAEvolutionStrategy(k0, s.sigma, opts)
+    else:
+        es = cma.CMAEvolutionStrategy(k0, s.sigma * scale(K0), opts)
     try:
         while not es.stop():
             X = np.array(es.ask())
             es.tell(list(X), list(inc.costs(X.reshape(-1, oracle.p, oracle.n))))
-            callback(inc.K)
     except BudgetExhausted:
         pass
     return inc.K
@@ -96,31 +108,34 @@ def cma_es(oracle: Oracle, K0: np.ndarray, s: CMASettings, rng: np.random.Genera
 
 @dataclass(frozen=True)
 class SimplexSettings:
-    """scipy's Nelder–Mead."""
+    """scipy's Nelder–Mead (``nelder-mead``: scipy's defaults; ``nelder-mead-adaptive``:
+    Gao and Han's coefficients)."""
 
-    step: float = 0.05
-    """Initial simplex: each entry moved by this fraction of itself (scipy's rule; the
-    rms entry times it for a zero entry)."""
-    adaptive: bool = True
-    """Gao and Han's dimension-adapted coefficients."""
+    step: float | None = None
+    """Initial simplex: each entry moved by this fraction of itself, the rms entry times it
+    for a zero entry (null: scipy's own simplex, 5 % of each entry, 0.00025 for a zero)."""
+    adaptive: bool = False
+    """Gao and Han's dimension-adapted coefficients (scipy's ``adaptive``)."""
 
     def validate(self) -> None:
-        positive("step", self.step)
+        if self.step is not None:
+            positive("step", self.step)
 
 
 def nelder_mead(oracle: Oracle, K0: np.ndarray, s: SimplexSettings, rng: np.random.Generator,
                 callback: Callable[[np.ndarray], None]) -> np.ndarray:
     from scipy.optimize import minimize
 
-    inc = Incumbent(oracle, K0)
+    inc = Incumbent(oracle, K0, callback)
     k0 = np.ravel(K0).astype(float)
-    simplex = np.vstack([k0] + [k0 + np.eye(k0.size)[i] * (s.step * k0[i] if k0[i] else
-                                                            s.step * scale(K0))
-                                for i in range(k0.size)])
+    options = {"adaptive": s.adaptive, "maxfev": 10**12, "maxiter": 10**12, "xatol": 1e-12,
+               "fatol": 0.0}
+    if s.step is not None:
+        options["initial_simplex"] = np.vstack(
+            [k0] + [k0 + np.eye(k0.size)[i] * (s.step * k0[i] if k0[i] else s.step * scale(K0))
+                    for i in range(k0.size)])
     try:
-        minimize(inc.flat, k0, method="Nelder-Mead", callback=lambda *_: callback(inc.K),
-                 options={"initial_simplex": simplex, "adaptive": s.adaptive,
-                          "maxfev": 10**12, "maxiter": 10**12, "xatol": 1e-12, "fatol": 0.0})
+        minimize(inc.flat, k0, method="Nelder-Mead", options=options)
     except BudgetExhausted:
         pass
     return inc.K
@@ -141,10 +156,9 @@ def powell(oracle: Oracle, K0: np.ndarray, s: PowellSettings, rng: np.random.Gen
            callback: Callable[[np.ndarray], None]) -> np.ndarray:
     from scipy.optimize import minimize
 
-    inc = Incumbent(oracle, K0)
+    inc = Incumbent(oracle, K0, callback)
     try:
         minimize(inc.flat, np.ravel(K0).astype(float), method="Powell",
-                 callback=lambda *_: callback(inc.K),
                  options={"maxfev": 10**12, "maxiter": 10**12, "ftol": 0.0,
                           "xtol": s.xtol * scale(K0)})
     except BudgetExhausted:
@@ -170,14 +184,13 @@ class RandomSearchSettings:
 def random_search(oracle: Oracle, K0: np.ndarray, s: RandomSearchSettings,
                   rng: np.random.Generator, callback: Callable[[np.ndarray], None]
                   ) -> np.ndarray:
-    inc = Incumbent(oracle, K0)
+    inc = Incumbent(oracle, K0, callback)
     step = s.sigma * scale(K0)
     try:
         inc.costs(np.asarray(K0, float)[None])
         while True:
             cand = inc.K[None] + step * rng.standard_normal((s.candidates, *inc.K.shape))
             inc.costs(cand)
-            callback(inc.K)
     except BudgetExhausted:
         pass
     return inc.K
@@ -192,8 +205,11 @@ def cma_popsize(s: CMASettings, d: int) -> int:
 
 CMA_ES = MethodSpec("cma-es", "CMA-ES (the cma package), ask/tell", cma_es, CMASettings,
                     available=lambda: installed("cma"), rows=cma_popsize)
-NELDER_MEAD = MethodSpec("nelder-mead", "scipy.optimize.minimize, Nelder-Mead", nelder_mead,
-                         SimplexSettings)
+NELDER_MEAD = MethodSpec("nelder-mead", "scipy.optimize.minimize, Nelder-Mead (defaults)",
+                         nelder_mead, SimplexSettings)
+NELDER_MEAD_ADAPTIVE = MethodSpec(
+    "nelder-mead-adaptive", "scipy.optimize.minimize, Nelder-Mead, adaptive=True", nelder_mead,
+    SimplexSettings, presets={"default": lambda: SimplexSettings(adaptive=True)})
 POWELL = MethodSpec("powell", "scipy.optimize.minimize, Powell", powell, PowellSettings)
 RANDOM_SEARCH = MethodSpec("random-search", "plain (1+lambda) random search, fixed step",
                            random_search, RandomSearchSettings,

@@ -19,11 +19,12 @@ import numpy as np
 Evaluate = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
-def run_lockstep(evaluate: Evaluate, jobs: Sequence[Callable[[Evaluate], Any]]
-                 ) -> list[tuple[Any, BaseException | None]]:
+def run_lockstep(evaluate: Evaluate, jobs: Sequence[Callable[[Evaluate], Any]],
+                 owners: bool = False) -> list[tuple[Any, BaseException | None]]:
     """Run ``jobs[i](evaluate_i)`` concurrently; ``evaluate_i(K: (b, p, n), x0: (b, n))``
     blocks until the batch it joined is done.  Returns ``(value, None)`` or ``(None,
-    error)`` per job, in order."""
+    error)`` per job, in order.  ``owners``: ``evaluate`` is called with ``(K, runs)``,
+    the job of every row, and the jobs' second argument is their list of those."""
     cond = threading.Condition()
     pending: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     answers: dict[int, Any] = {}
@@ -31,9 +32,9 @@ def run_lockstep(evaluate: Evaluate, jobs: Sequence[Callable[[Evaluate], Any]]
     out: list[tuple[Any, BaseException | None]] = [(None, None)] * len(jobs)
 
     def proxy(i: int) -> Evaluate:
-        def ask(K: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        def ask(K: np.ndarray, x0) -> np.ndarray:
             with cond:
-                pending[i] = (np.asarray(K, float), np.asarray(x0, float))
+                pending[i] = (np.asarray(K, float), x0 if owners else np.asarray(x0, float))
                 cond.notify_all()
                 cond.wait_for(lambda: i in answers)
                 answer = answers.pop(i)
@@ -65,8 +66,9 @@ def run_lockstep(evaluate: Evaluate, jobs: Sequence[Callable[[Evaluate], Any]]
             pending.clear()
         sizes = [len(K) for _, (K, _) in batch]
         try:
-            costs = evaluate(np.concatenate([K for _, (K, _) in batch]),
-                             np.concatenate([x0 for _, (_, x0) in batch]))
+            second = ([i for i, (_, owner) in batch for i in owner] if owners
+                      else np.concatenate([x0 for _, (_, x0) in batch]))
+            costs = evaluate(np.concatenate([K for _, (K, _) in batch]), second)
             parts = np.split(np.asarray(costs), np.cumsum(sizes)[:-1])
         except Exception as err:  # noqa: BLE001  (every run of the batch fails with it)
             parts = [err] * len(batch)

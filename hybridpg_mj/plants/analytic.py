@@ -30,15 +30,19 @@ class CartPoleParams:
 
 
 def cartpole_acceleration(
-    params: CartPoleParams, X: np.ndarray, F: np.ndarray
+    params: CartPoleParams, X: np.ndarray, F: np.ndarray, forces: np.ndarray | None = None
 ) -> np.ndarray:
-    """Continuous-time ``(ÿ, φ̈)`` of the paper's equations; ``X: (b, 4), F: (b,) -> (b, 2)``."""
+    """Continuous-time ``(ÿ, φ̈)`` of the paper's equations; ``X: (b, 4), F: (b,) -> (b, 2)``;
+    ``forces: (b, 2)``: generalised forces on the cart (N) and the pole (N m) besides ``F``
+    (process noise)."""
     P = params
     phi, dy, dphi = X[:, 1], X[:, 2], X[:, 3]
     c, s = np.cos(phi), np.sin(phi)
     m11, m12, m22 = P.M + P.m, -P.m * P.l * c, P.I + P.m * P.l**2
     r1 = -P.b * dy - P.m * P.l * dphi**2 * s + F
     r2 = P.m * P.g * P.l * s
+    if forces is not None:
+        r1, r2 = r1 + forces[:, 0], r2 + forces[:, 1]
     det = m11 * m22 - m12**2
     return np.stack([(m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det], axis=1)
 
@@ -78,10 +82,13 @@ class CartPoleAnalytic(NumpyPlant):
     def input_names(self) -> list[str]:
         return ["F [N]"]
 
+    takes_forces = True
+
     def transition(
-        self, X: np.ndarray, U: np.ndarray, rows: np.ndarray | None = None
+        self, X: np.ndarray, U: np.ndarray, rows: np.ndarray | None = None,
+        forces: np.ndarray | None = None
     ) -> np.ndarray:
-        acc = cartpole_acceleration(self.params, X, U[:, 0])
+        acc = cartpole_acceleration(self.params, X, U[:, 0], forces)
         dX = np.concatenate([X[:, 2:], acc], axis=1)
         return X + self.dt * dX
 

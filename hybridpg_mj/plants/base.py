@@ -65,6 +65,12 @@ class Simulator(abc.ABC):
         full[rows] = U
         self.step(full, rows)
 
+    def apply_forces(self, F: np.ndarray, rows: np.ndarray | None) -> None:
+        """Hold the generalised forces ``F: (k, dofs)`` on systems ``rows`` (``None``: all)
+        until they are set again (process noise; MuJoCo plants)."""
+        raise NotImplementedError(f"{type(self).__name__} takes no generalised forces: process "
+                                  f"noise needs a MuJoCo plant")
+
     @abc.abstractmethod
     def park(self, rows: np.ndarray) -> None:
         """Put systems ``rows`` at the equilibrium (the rollout engine parks diverged ones,
@@ -129,22 +135,42 @@ class NumpySimulator(Simulator):
         self._plant = plant
         self.batch = batch
         self._X = np.zeros((batch, plant.n))
+        self._F: np.ndarray | None = None  # generalised forces held on the rows
 
     def set_state(self, X: np.ndarray) -> None:
         self._X = np.array(np.broadcast_to(X, (self.batch, self._plant.n)), dtype=float)
+        self._F = None
 
     def set_rows(self, rows: np.ndarray, X: np.ndarray) -> None:
         self._X[rows] = X
+        if self._F is not None:
+            self._F[rows] = 0.0
 
     def state(self) -> np.ndarray:
         return self._X.copy()
 
+    def _forces(self, rows) -> dict:
+        if self._F is None:
+            return {}
+        return {"forces": self._F if rows is None else self._F[rows]}
+
+    def apply_forces(self, F: np.ndarray, rows: np.ndarray | None) -> None:
+        if not getattr(self._plant, "takes_forces", False):
+            super().apply_forces(F, rows)
+        if self._F is None:
+            self._F = np.zeros((self.batch, self._plant.n // 2))
+        if rows is None:
+            self._F[:] = F
+        else:
+            self._F[rows] = F
+
     def step(self, U: np.ndarray, rows: np.ndarray | None = None) -> None:
         with np.errstate(over="ignore", invalid="ignore"):
             if rows is None:
-                self._X = self._plant.transition(self._X, U)
+                self._X = self._plant.transition(self._X, U, None, **self._forces(None))
             else:
-                self._X[rows] = self._plant.transition(self._X[rows], U[rows], rows)
+                self._X[rows] = self._plant.transition(self._X[rows], U[rows], rows,
+                                                       **self._forces(rows))
 
     def state_rows(self, rows: np.ndarray | None) -> np.ndarray:
         return self._X.copy() if rows is None else self._X[rows]
@@ -154,7 +180,8 @@ class NumpySimulator(Simulator):
             self.step(U)
             return
         with np.errstate(over="ignore", invalid="ignore"):
-            self._X[rows] = self._plant.transition(self._X[rows], U, rows)
+            self._X[rows] = self._plant.transition(self._X[rows], U, rows,
+                                                   **self._forces(rows))
 
     def park(self, rows: np.ndarray) -> None:
         self._X[rows] = 0.0

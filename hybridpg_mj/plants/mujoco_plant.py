@@ -198,6 +198,7 @@ class MujocoSimulator(Simulator):
         self._qvel = self._sim.bind("qvel")
         self._ctrl = self._sim.bind("ctrl")
         self._userdata = self._sim.bind("userdata")
+        self._qfrc = self._sim.bind("qfrc_applied")
         # columns of our x = [qpos, qvel] in the batch's state rows, so one take() reads x
         state_ptr = self._sim.state.__array_interface__["data"][0]
         qpos_col = (self._qpos.__array_interface__["data"][0] - state_ptr) // 8
@@ -325,6 +326,11 @@ class MujocoSimulator(Simulator):
         out = ud[rows, base:]
         return (out[:, native.B_STATUS] != 0, out[:, native.B_COUNT].astype(np.int64),
                 out[:, lay["acc_x"]:lay["acc_x"] + n], out[:, lay["acc_u"]:lay["acc_u"] + m])
+
+    def apply_forces(self, F: np.ndarray, rows: np.ndarray | None) -> None:
+        at = (slice(None), self._plant.qvel_ids) if rows is None else \
+            np.ix_(rows, self._plant.qvel_ids)
+        self._qfrc[at] = F
 
     def park(self, rows: np.ndarray) -> None:
         p = self._plant

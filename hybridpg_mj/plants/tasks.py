@@ -109,6 +109,22 @@ class TaskCard:
     extra: str | None = None
     """The optional dependency group it needs."""
     tags: tuple[str, ...] = field(default_factory=tuple)
+    spread: tuple[float, ...] | None = None
+    """Per state, the spread of the card's initial distributions (the box's half-width, the
+    Gaussian's standard deviation) under a condition that draws ``x0``
+    (:mod:`hybridpg_mj.conditions`); ``None``: a quarter of ``max(|x0|, 0.1)``."""
+    wrong: ModelError = ModelError(pole_mass=1.25, pole_length=0.85)
+    """The card's wrong model (the ``wrong`` condition): factors on the MJCF's parameters."""
+    action_limit: float | None = None
+    """A physical force limit (N) for the Gymnasium environment's action box of a plant
+    whose actuator does not saturate (the rollout engine does not clip at it; ``None``:
+    the actuator's own limits, or an unbounded box)."""
+
+    def default_spread(self, x0) -> tuple[float, ...]:
+        """:attr:`spread`, or a quarter of ``max(|x0_i|, 0.1)`` per state."""
+        if self.spread is not None:
+            return tuple(self.spread)
+        return tuple(0.25 * max(abs(float(v)), 0.1) for v in x0)
 
     def build(self, *, path: str | Path | None = None, dt: float | None = None,
               integrator: str | None = None, model_error: ModelError | None = None,
@@ -172,11 +188,14 @@ TASKS: dict[str, TaskCard] = {
         "cartpole", "cart-pole (MuJoCo, the paper's parameters)",
         MjcfSource(lambda: model_path("cartpole.xml"), "hybridpg_mj/models/cartpole.xml",
                    joints=("slider", "hinge"), actuators=("force",)),
-        x0=PAPER_X0, box=PAPER_BOX,
-        notes="the paper's x0 and box (Section 4.2); tau = 0.05 s"),
+        x0=PAPER_X0, box=PAPER_BOX, spread=(0.2, 0.2, 0.05, 0.05), action_limit=30.0,
+        notes="the paper's x0 and box (Section 4.2); tau = 0.05 s; a box of ±(0.2, 0.2, "
+              "0.05, 0.05) around x0 leaves 4.9 % of C(K_lin) to gain"),
     "cartpole-analytic": TaskCard(
         "cartpole-analytic", "cart-pole (the paper's equations, forward Euler)", None,
-        x0=PAPER_X0, box=PAPER_BOX, notes="Magdy et al. 2019 closed form; tau = 0.05 s"),
+        x0=PAPER_X0, box=PAPER_BOX, spread=(0.2, 0.2, 0.05, 0.05), action_limit=30.0,
+        notes="Magdy et al. 2019 closed form; tau = 0.05 s; a box of ±(0.2, 0.2, 0.05, 0.05) "
+              "around x0 leaves 6.2 % to gain"),
     "dmc-cartpole": TaskCard(
         "dmc-cartpole", "dm_control suite cart-pole",
         MjcfSource(_dmc, "dm_control (installed): suite/cartpole.xml", frame_skip=5),
@@ -221,18 +240,22 @@ TASKS: dict[str, TaskCard] = {
                    "gymnasium (installed): envs/mujoco/assets/inverted_double_pendulum.xml",
                    frame_skip=5),
         x0=(0.05, 0.05, 0.05, 0.0, 0.0, 0.0), box_relative=2.0, extra="gym",
+        spread=(0.1,) * 6,
         # gear 500: the cost is ~10x steeper in K than the cart-pole's; η = 1e-3 makes
         # every run climb to rho >= 1.  J = d = 6 is the default's full orthogonal frame
         settings=_for_default({"eta": 3e-4, "J": 6}),
         notes="n = 6; gravity has a 1e-5 x component (the equilibrium search tilts the "
               "poles); ctrl saturates at ±1 (gear 500); RK4 -> Euler at 0.01 s, "
-              "frame_skip 5 (tau = 0.05 s, Gymnasium's)"),
+              "frame_skip 5 (tau = 0.05 s, Gymnasium's); a box of ±0.1 per state around x0 "
+              "leaves 3.7 % to gain (0.08 % from x0 alone)"),
     "double-cartpole": TaskCard(
         "double-cartpole", "double cart-pole (MuJoCo, ours)",
         MjcfSource(lambda: model_path("double_cartpole.xml"),
                    "hybridpg_mj/models/double_cartpole.xml", frame_skip=5),
         x0=(0.2, 0.1, 0.1, 0.0, 0.0, 0.0), box_relative=2.0,
-        notes="n = 6; parameters in the MJCF; Euler at 0.01 s, frame_skip 5 (tau = 0.05 s)"),
+        spread=(0.1, 0.05, 0.05, 0.05, 0.05, 0.05), action_limit=20.0,
+        notes="n = 6; parameters in the MJCF; Euler at 0.01 s, frame_skip 5 (tau = 0.05 s); "
+              "a box of ±(0.1, 0.05, ...) around x0 leaves 3.0 % to gain"),
 }
 DEFAULT_TASK = "cartpole"
 

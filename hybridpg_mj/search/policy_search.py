@@ -308,17 +308,23 @@ def policy_search(
         # 1. directions and initial states, from each run's own generator
         U = np.stack([estimators.sphere_directions(rngs[i], J, (p, n), r, c.orthogonal)
                       for i in act])
+        draws = [problem.draws(i, rngs[i], J, c.T) for i in act]
+        pairs = 1 if c.estimator in ONE_POINT else 2  # ±U_j share their x0 and noise
         if c.estimator in ONE_POINT:
             cand = K[act, None] + U  # (a, J, p, n)
-            x0 = np.stack([problem.sample_x0(i, rngs[i], J) for i in act])
         else:
             cand = np.concatenate([K[act, None] + U, K[act, None] - U], axis=1)  # (a, 2J, p, n)
-            x0 = np.stack([np.tile(problem.sample_x0(i, rngs[i], J), (2, 1)) for i in act])
+        x0 = np.stack([np.tile(d.x0, (pairs, 1)) for d in draws])
+        noise = None
+        if problem.noisy:
+            noise = tuple(None if getattr(draws[0], f) is None else np.concatenate(
+                [np.tile(getattr(d, f), (pairs, 1, 1)) for d in draws])
+                for f in ("sensor", "process"))
         rows = (act[:, None] * cap + np.arange(per)).ravel()
         rolling[act] = True
         # 2. their rollouts, in the batch shared with every other job
         engine.submit(problem.rollouts_job(loop, rows, cand.reshape(-1, p, n),
-                                           x0.reshape(-1, x0.shape[-1]), c.T),
+                                           x0.reshape(-1, x0.shape[-1]), c.T, noise),
                       lambda C: stepped(ms, act, U, cand, x0, C.reshape(len(act), per)))
 
     def stepped(ms: np.ndarray, act: np.ndarray, U: np.ndarray, cand: np.ndarray,

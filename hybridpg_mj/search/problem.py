@@ -8,14 +8,29 @@ advanced together, so the rollout engine sees one batch of ``runs × directions`
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from hybridpg_mj.plants import Plant
 from hybridpg_mj.rollout import Advance, ClosedLoop, Criterion, Job, RolloutResult, drive, evaluate
 from hybridpg_mj.verdict import Judgement, LocalModel, VerdictConfig, judge_job, worst
+
+
+@dataclass(frozen=True)
+class Draws:
+    """A batch of rollouts' draws: ``x0: (k, n)`` and their noise (None: noise-free)."""
+
+    x0: np.ndarray
+    sensor: np.ndarray | None
+    process: np.ndarray | None
+
+    @property
+    def noise(self) -> tuple | None:
+        return None if self.sensor is None and self.process is None else \
+            (self.sensor, self.process)
 
 
 @dataclass(frozen=True)
@@ -35,6 +50,14 @@ class Problem:
       linear_model: ``(A: (S, n, n), B: (S, n, p))``, the linear model of every system the
         search may use (the one ``K_lin`` came from); ``None``: the verdict's
         linearisation ``(model.A, model.B)``.
+      initial: ``initial.draw(rng, k) -> (k, n)``, the distribution the rollouts' ``x0`` are
+        drawn from (:class:`~hybridpg_mj.conditions.Initial`); ``None``: the
+        support ``x0s`` (uniformly).
+      sensor, process: standard deviations of the rollouts' noise (the controller sees
+        ``x + v``; a random generalised force each step); 0: none.  The verdict is never
+        noisy.
+      streams: ``(runs,)`` generators of the rollouts' draws (``x0`` and noise: common
+        random numbers across methods); ``None``: each run's own generator.
     """
 
     plant_for: Callable[[np.ndarray], Plant]
@@ -46,6 +69,10 @@ class Problem:
     threads: int | None = None
     verdict: VerdictConfig = VerdictConfig()
     linear_model: tuple[np.ndarray, np.ndarray] | None = None
+    initial: Any = None
+    sensor: float = 0.0
+    process: float = 0.0
+    streams: Sequence[np.random.Generator] | None = None
 
     @classmethod
     def shared(
@@ -62,27 +89,59 @@ class Problem:
         return len(self.systems)
 
     def sample_x0(self, run: int, rng: np.random.Generator, k: int) -> np.ndarray:
-        """``k`` initial states ``(k, n)`` of run ``run``, drawn uniformly from its support."""
+        """``k`` initial states ``(k, n)`` of run ``run``: from ``initial`` if set, else
+        uniformly from its support."""
+        if self.initial is not None:
+            return self.initial.draw(rng, k)
         support = self.x0s[self.systems[run]]
         if len(support) == 1:
             return np.repeat(support, k, axis=0)
         return support[rng.integers(len(support), size=k)]
 
+    @property
+    def noisy(self) -> bool:
+        return self.sensor > 0 or self.process > 0
+
+    def draws(self, run: int, rng: np.random.Generator, k: int, T: int) -> Draws:
+        """``k`` rollouts' draws of run ``run``, one rollout after another from its stream
+        (``streams[run]`` if set, else ``rng``): its ``x0``, then its sensor noise ``(T + 1,
+        n)``, then its process noise ``(T, dofs)``; so the ``j``-th rollout of a run sees the
+        same draws whatever the method asked before it in one batch or many."""
+        rng = self.streams[run] if self.streams is not None else rng
+        if not self.noisy:
+            return Draws(self.sample_x0(run, rng, k), None, None)
+        n = self.x0s.shape[2]
+        dofs = n // 2
+        x0 = np.empty((k, n))
+        sensor = np.zeros((k, T + 1, n)) if self.sensor > 0 else None
+        process = np.zeros((k, T, dofs)) if self.process > 0 else None
+        for j in range(k):
+            x0[j] = self.sample_x0(run, rng, 1)[0]
+            if sensor is not None:
+                sensor[j] = self.sensor * rng.standard_normal((T + 1, n))
+            if process is not None:
+                process[j] = self.process * rng.standard_normal((T, dofs))
+        return Draws(x0, sensor, process)
+
     def rollouts_job(self, loop: ClosedLoop, rows: np.ndarray, K: np.ndarray, x0: np.ndarray,
-                     T: int) -> Job:
+                     T: int, noise: tuple | None = None) -> Job:
         """:meth:`rollouts`' sampled costs ``Ĉ`` (``RolloutResult.truncated``, ``(b,)``) as a
-        job on ``rows: (b,)`` of a shared loop; the same numbers."""
-        loop.load(rows, K, x0)
+        job on ``rows: (b,)`` of a shared loop; the same numbers.  ``noise``: ``(sensor,
+        process)`` arrays of the rows (:meth:`draws`)."""
+        loop.load(rows, K, x0, noise=noise)
         yield Advance(rows, T)
         with np.errstate(over="ignore", invalid="ignore"):
             truncated = np.where(loop.diverged[rows], np.inf, loop.cost_of(rows))
         loop.release(rows)
         return truncated
 
-    def rollouts(self, runs: np.ndarray, K: np.ndarray, x0: np.ndarray, T: int) -> RolloutResult:
-        """Rollouts of gains ``K: (b, p, n)`` of runs ``runs: (b,)`` from ``x0: (b, n)``."""
+    def rollouts(self, runs: np.ndarray, K: np.ndarray, x0: np.ndarray, T: int,
+                 noise: tuple | None = None) -> RolloutResult:
+        """Rollouts of gains ``K: (b, p, n)`` of runs ``runs: (b,)`` from ``x0: (b, n)``
+        (``noise``: their ``(sensor, process)`` draws)."""
         return evaluate(self.plant_for(self.systems[runs]), K, x0, T, self.Q, self.R,
-                        threads=self.threads, criterion=Criterion(bound=self.verdict.bound))
+                        threads=self.threads, criterion=Criterion(bound=self.verdict.bound),
+                        noise=noise)
 
     def judge(self, runs: np.ndarray, K: np.ndarray) -> Judgement:
         """The verdict on gains ``K: (b, p, n)`` of runs ``runs: (b,)`` over the whole support.
