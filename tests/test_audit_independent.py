@@ -77,6 +77,7 @@ def test_zero_gain_fails_with_rho_above_one_and_project_calls_it_unstable(audit,
     assert abs(cli["spectral_radius"] - rho[0]) <= 1e-9
 
 
+@pytest.mark.slow  # the audit's own cost is checked against the project by the tests above
 def test_quick_mode_runs_and_prints_counts(tmp_path):
     out = tmp_path / "audit.jsonl"
     proc = subprocess.run([sys.executable, str(RUNNER), "--quick", "--out", str(out)],

@@ -64,7 +64,8 @@ def audit():
     return module
 
 
-@pytest.mark.parametrize("name", ["nelder-mead", "nelder-mead-adaptive"])
+@pytest.mark.parametrize("name", [pytest.param("nelder-mead", marks=pytest.mark.slow),
+                                  "nelder-mead-adaptive"])
 def test_samples_to_98_are_the_evaluations_times_T(name, audit):
     """scipy's Nelder-Mead run here on an own plain mj_step cost (no project code): the
     evaluation at which its incumbent first reaches 98 % of the available improvement,
@@ -186,3 +187,18 @@ def test_a_wrong_model_is_the_one_k_lin_and_the_model_informed_methods_get(monke
     np.testing.assert_array_equal(B_got[0], B)
     A_true, _ = linearize(card.build())
     assert not np.array_equal(A, A_true)
+
+
+def test_a_task_with_little_to_gain_gets_a_notice():
+    from hybridpg_mj.experiments import benchmark, pendulum
+    from hybridpg_mj.experiments.protocol import MIN_AVAILABLE
+
+    s = {"condition": {"name": "paper"},
+         "tasks": {"a": {"available_improvement": 0.5 * MIN_AVAILABLE},
+                   "b": {"available_improvement": MIN_AVAILABLE}}}
+    [line] = benchmark.SPEC.result_notices(s)
+    assert line.startswith("a under condition paper leaves 1 % ") and "condition=spread" in line
+    s = {"plant": "m.xml", "condition": "spread", "available_improvement": 1.6e-6}
+    [line] = pendulum.SPEC.result_notices(s)
+    assert "m.xml under condition spread" in line and "task.condition.initial.spread" in line
+    assert pendulum.SPEC.result_notices({**s, "available_improvement": 0.03}) == []

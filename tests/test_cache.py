@@ -5,6 +5,8 @@ damaged cache file is ignored."""
 import json
 import shutil
 
+import pytest
+
 from hybridpg_mj.cli import main
 from hybridpg_mj.plants.mujoco_plant import model_path
 
@@ -42,6 +44,7 @@ def test_a_cached_optimum_gives_the_same_bytes_and_a_changed_model_is_recomputed
         (tmp_path / "d" / "summary.json").read_bytes()
 
 
+@pytest.mark.slow  # three K* from scratch; the key's model part is tested above
 def test_another_task_is_another_entry(tmp_path, monkeypatch):
     monkeypatch.setenv("HYBRIDPG_CACHE_DIR", str(tmp_path / "cache"))
     argv = ["pendulum", "--plant", "cartpole-analytic", *SHORT]

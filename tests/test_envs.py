@@ -168,3 +168,24 @@ def test_complex_inputs_and_a_bad_num_envs_are_named():
     for bad in (0, -1, 2.5, True):
         with pytest.raises(ValueError, match="num_envs"):
             envs.TaskVectorEnv(bad, "cartpole")
+
+
+@pytest.mark.parametrize("condition", ["spread+noisy", "gaussian"])
+def test_vector_env_under_a_condition_equals_sync_vector_env(condition):
+    """x0 ~ D at every (auto)reset and the noise at every step, from per-copy generators
+    seeded as SyncVectorEnv seeds its copies: the same numbers, bit for bit."""
+    b, T = 3, 6
+    vec = envs.TaskVectorEnv(b, "cartpole", horizon=T, condition=condition)
+    sync = gym.vector.SyncVectorEnv(
+        [lambda: envs.TaskEnv("cartpole", horizon=T, condition=condition)] * b)
+    ov, _ = vec.reset(seed=11)
+    os_, _ = sync.reset(seed=11)
+    np.testing.assert_array_equal(ov, os_)
+    assert len({tuple(o) for o in ov}) == b  # the copies drew different states
+    K = np.array([[-1.0, 20.0, -2.0, 5.0]])
+    for _ in range(3 * T):
+        act = -(K[None] * ov[:, None, :]).sum(axis=-1)
+        ov, rv, tv, trv, _ = vec.step(act)
+        os_, rs, ts, trs, _ = sync.step(act)
+        for a, s in ((ov, os_), (rv, rs), (tv, ts), (trv, trs)):
+            np.testing.assert_array_equal(a, s)

@@ -3,7 +3,7 @@ functions, read from the source with ``ast``):
 
     cli -> jobs -> (report, record) -> experiments -> methods -> envs -> core (plants,
     control, rollout, verdict, search, bench, conditions) -> base (errors, jsonio, config,
-    interrupts)
+    interrupts, registry)
 
 ``files`` (the disk) is used by jobs, report, record and the command line, never by the
 experiments or the core.  No module imports itself back through others (no cycles), and the
@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "hybridpg_mj"
-BASE = {"__init__", "errors", "jsonio", "config", "interrupts"}
+BASE = {"__init__", "errors", "jsonio", "config", "interrupts", "registry"}
 CORE = {"plants", "control", "rollout", "verdict", "search", "bench", "conditions"}
 ALLOWED = {
     "base": {"base"},

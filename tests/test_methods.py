@@ -255,6 +255,7 @@ def test_each_bad_plug_in_fails_only_its_own_runs(plugin, tmp_path):
     out = tmp_path / "out"
     names = [*METHODS, "no-import"]
     p = _hybridpg(["benchmark", "--preset", "quick", "--quiet", "--out", str(out),
+                   "--runs", "1", "--set", "starts=[\"k_lin\"]",
                    "--set", "tasks=[\"cartpole-analytic\"]", "--set", "budget=6000",
                    "--set", "methods=" + json.dumps([{"name": n} for n in names]),
                    "--set", "init_batch=512", "--set", "time_limit_s=5",

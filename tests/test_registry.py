@@ -27,7 +27,40 @@ TINY = {
 
 
 def test_every_registered_experiment_has_a_tiny_config():
-    assert set(TINY) == set(experiments.EXPERIMENTS) == set(experiments.HELP)
+    assert set(TINY) == set(experiments.EXPERIMENTS)
+
+
+@pytest.mark.parametrize("name", list(experiments.EXPERIMENTS))
+def test_every_face_of_an_entry_loads(name):
+    """The spec, the report module and the recorder an entry names exist, and a recorder is
+    there exactly where ``--rerun`` is offered."""
+    from hybridpg_mj.registry import load
+
+    e = experiments.entry(name)
+    assert e.help and load(e.target).name == name
+    assert hasattr(report.load(name), "write") and hasattr(report.load(name), "table")
+    if e.recorder is not None:
+        cls = load(e.recorder)
+        assert callable(cls.finish)
+
+
+def test_a_registry_refuses_a_second_entry_and_names_the_choices():
+    from hybridpg_mj.errors import InputError
+    from hybridpg_mj.registry import Entry, Registry
+
+    reg = Registry("thing", of_type=int)
+    reg.register(Entry("pi", "math:pi"))
+    reg.register(Entry("e", "math:e"))
+    with pytest.raises(ValueError, match="registered twice"):
+        reg.register(Entry("pi", "math:tau"))
+    assert reg.names() == ["pi", "e"] and "pi" in reg and "tau" not in reg
+    with pytest.raises(InputError, match="unknown thing 'tau'; choose one of pi, e"):
+        reg.get("tau")
+    with pytest.raises(InputError, match="thing pi .* is a float, not a int"):
+        reg.get("pi")
+    reg.register(Entry("gone", "a_module_that_does_not_exist:X", source="someone"))
+    with pytest.raises(InputError, match="thing gone \\(someone\\).*does not load"):
+        reg.get("gone")
 
 
 @pytest.mark.parametrize("name", list(experiments.EXPERIMENTS))

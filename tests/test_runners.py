@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -22,6 +24,7 @@ def test_fig4_runner_quick(tmp_path):
     assert (tmp_path / "res" / "fig4a_learning_curves.png").exists()
 
 
+@pytest.mark.slow  # the landscapes' command is run by test_registry and test_docs
 def test_fig1_fig2_runner_quick(tmp_path):
     proc = _run("fig1_fig2_landscapes.py", "--quick", "--out", "land", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
@@ -31,6 +34,7 @@ def test_fig1_fig2_runner_quick(tmp_path):
     assert s2["n_finite_components"] >= 2
 
 
+@pytest.mark.slow  # the synthetic command is run by test_registry, test_record and test_docs
 def test_fig3_runner_quick_with_theory_and_recording(tmp_path):
     proc = _run("fig3_synthetic.py", "--quick", "--theory", "--rerun", "--out", "syn",
                 cwd=tmp_path)

@@ -413,6 +413,7 @@ def test_a_leaderboard_sweep_plans_and_plots(board, tmp_path, capsys):
 
 
 @pytest.mark.ray
+@pytest.mark.slow  # the Ray backend is checked on every run by test_ray_gives_the_local_summary
 def test_ray_gives_the_local_leaderboard(board, tmp_path, local_ray):
     out = tmp_path / "ray"
     assert main(["sweep", str(board), "--out", str(out), "--backend", "ray", "--quiet"]) == 0

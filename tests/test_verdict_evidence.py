@@ -117,6 +117,7 @@ def test_the_remainder_bound_is_a_plant_constant(cartpole):
     assert not np.array_equal(model.gamma, other.gamma)
 
 
+@pytest.mark.slow  # two full pendulum runs; the verdict's fixed directions are its design
 def test_the_verdict_does_not_depend_on_the_seed():
     """Two root seeds: identical remainder bounds, and identical verdicts on the same gains."""
     cfg = dataclasses.replace(pend.preset_config("default"), plant="cartpole-analytic",

@@ -9,14 +9,14 @@ written.
 
 from __future__ import annotations
 
-import importlib
 import os
 import sys
 from collections.abc import Sequence
 
 from hybridpg_mj.cli.flags import HelpFormatter, Parser
 from hybridpg_mj.errors import InputError
-from hybridpg_mj.experiments import EXPERIMENTS, HELP
+from hybridpg_mj.experiments import EXPERIMENTS, entry
+from hybridpg_mj.registry import load
 
 TOOLS: dict[str, tuple[str, str]] = {
     "linearize": ("hybridpg_mj.cli.tools:register_linearize",
@@ -37,7 +37,8 @@ AFTER: dict[str, tuple[str, str]] = {
 }
 COMMANDS: dict[str, tuple[str, str]] = {
     **TOOLS,
-    **{name: ("hybridpg_mj.cli.experiments:register", HELP[name]) for name in EXPERIMENTS},
+    **{name: ("hybridpg_mj.cli.experiments:register", entry(name).help)
+       for name in EXPERIMENTS},
     **AFTER,
 }
 """Subcommand -> (``"module:function"`` that adds its parser, one-line help)."""
@@ -63,10 +64,9 @@ def build_parser(argv: Sequence[str] | None = None) -> Parser:
     parser.add_argument("--version", action="version", version=f"hybridpg {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     wanted = _command_of(argv) if argv is not None else None
-    for name, (entry, help) in COMMANDS.items():
+    for name, (target, help) in COMMANDS.items():
         if argv is None or name == wanted:
-            module, _, attr = entry.partition(":")
-            getattr(importlib.import_module(module), attr)(sub, name, help)
+            load(target)(sub, name, help)
         else:
             sub.add_parser(name, help=help, add_help=False)
     return parser

@@ -38,7 +38,7 @@ def register(sub, name: str, help: str) -> None:
     g.add_argument("--no-cache", action="store_true",
                    help="compute the reference optimum K* afresh, without the user's cache "
                         "(~/.cache/hybridpg_mj; HYBRIDPG_CACHE_DIR to move it)")
-    if exp.recordable:
+    if experiments.entry(name).recorder is not None:
         flags.add_rerun_flags(p)
     p.set_defaults(func=lambda args: cmd_experiment(name, args))
 
@@ -76,9 +76,10 @@ def cmd_experiment(name: str, args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"rerun web viewer: {url}", flush=True)
 
+    recordable = experiments.entry(name).recorder is not None
     try:
         outcome = run_experiment(exp, config, out, force=args.force, progress=progress,
-                                 rerun=args if exp.recordable else None,
+                                 rerun=args if recordable else None,
                                  companion=bool(getattr(args, "companion", False)),
                                  shortcuts=shortcuts, on_web_url=show_url,
                                  cache=not args.no_cache)
@@ -87,8 +88,7 @@ def cmd_experiment(name: str, args: argparse.Namespace) -> int:
     if not args.quiet:
         print(report.load(name).table(outcome.summary, out))
         if outcome.companion is not None:
-            side = experiments.load_entry_point(exp.companion.experiment)
-            print(report.load(side.name).table(outcome.companion, out))
+            print(report.module(exp.companion.report).table(outcome.companion, out))
     failed = exp.failed_runs(outcome.summary) if exp.failed_runs is not None else 0
     if failed:
         import sys

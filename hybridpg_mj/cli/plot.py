@@ -45,9 +45,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
     kind = config.get("experiment") if isinstance(config, dict) else None
     if kind is None:
         raise InputError(f"{d} is not a results directory (no readable config.json)")
-    module = report.load(kind) if kind in report.REPORTS else None
+    from hybridpg_mj.experiments import EXPERIMENTS
+
+    module = report.load(kind) if isinstance(kind, str) and kind in EXPERIMENTS else None
     if module is None or not hasattr(module, "redraw"):
-        raise InputError(f"{d}: plot knows pendulum, synthetic and landscape results, "
+        raise InputError(f"{d}: plot knows pendulum, synthetic, landscape and benchmark results, "
                          f"not {kind!r}")
     with updating(d) as root:
         try:

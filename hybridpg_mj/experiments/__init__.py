@@ -1,50 +1,66 @@
 """Experiments: the paper's figures as configs, pure runs and summaries (compute only).
 
 Each experiment module ends with ``SPEC = Experiment(...)``
-(:class:`~hybridpg_mj.experiments.protocol.Experiment`).  The registry below names them by
-``"module:SPEC"`` strings, as Gymnasium's ``entry_point``: listing the experiments imports
-nothing, and :func:`load` imports one when it is used.
+(:class:`~hybridpg_mj.experiments.protocol.Experiment`).  :data:`EXPERIMENTS` names each by
+one :class:`ExperimentEntry`, every face of it a string, as Gymnasium's ``EnvSpec`` names an
+environment's entry points: its spec, its report module, its recorder, its help.  Listing
+the experiments imports nothing; :func:`load` imports one when it is used.
 """
 
 from __future__ import annotations
 
-import importlib
+from dataclasses import dataclass
 
-from hybridpg_mj.errors import InputError
+from hybridpg_mj.registry import Entry, Registry
 
-EXPERIMENTS: dict[str, str] = {
-    "pendulum": "hybridpg_mj.experiments.pendulum:SPEC",
-    "synthetic": "hybridpg_mj.experiments.synthetic:SPEC",
-    "mismatch": "hybridpg_mj.experiments.mismatch:SPEC",
-    "landscape": "hybridpg_mj.experiments.landscape:SPEC",
-    "benchmark": "hybridpg_mj.experiments.benchmark:SPEC",
-}
-"""Experiment name -> ``"module:attribute"`` of its :class:`Experiment`."""
 
-HELP: dict[str, str] = {
-    "pendulum": "Figure 4: hybrid vs model-free on a pendulum plant",
-    "synthetic": "Figure 3: hybrid vs model-free over the scale of f",
-    "mismatch": "hybrid warm starts from wrong or identified models",
-    "landscape": "Figures 1, 2, 5: cost landscapes of Examples 1-2",
-    "benchmark": "the leaderboard: tasks x methods x starts x seeds",
-}
-"""One line per experiment, for listings that must not import it (``hybridpg --help``)."""
+@dataclass(frozen=True)
+class ExperimentEntry(Entry):
+    """An experiment's faces: ``target`` its :class:`Experiment`, and by name the rest."""
+
+    help: str = ""
+    """One line, for listings that must not import it (``hybridpg --help``)."""
+    report: str = ""
+    """The module that writes its files and redraws its figures (``hybridpg_mj.report``)."""
+    recorder: str | None = None
+    """``"module:class"`` of its Rerun recorder (``None``: ``--rerun`` is refused)."""
+
+
+EXPERIMENTS: Registry = Registry("experiment")
+"""Experiment name -> its :class:`ExperimentEntry`."""
+
+for _entry in (
+    ExperimentEntry("pendulum", "hybridpg_mj.experiments.pendulum:SPEC",
+                    help="Figure 4: hybrid vs model-free on a pendulum plant",
+                    report="hybridpg_mj.report.pendulum",
+                    recorder="hybridpg_mj.record.recorders:PendulumRecording"),
+    ExperimentEntry("synthetic", "hybridpg_mj.experiments.synthetic:SPEC",
+                    help="Figure 3: hybrid vs model-free over the scale of f",
+                    report="hybridpg_mj.report.synthetic",
+                    recorder="hybridpg_mj.record.recorders:SyntheticRecording"),
+    ExperimentEntry("mismatch", "hybridpg_mj.experiments.mismatch:SPEC",
+                    help="hybrid warm starts from wrong or identified models",
+                    report="hybridpg_mj.report.mismatch"),
+    ExperimentEntry("landscape", "hybridpg_mj.experiments.landscape:SPEC",
+                    help="Figures 1, 2, 5: cost landscapes of Examples 1-2",
+                    report="hybridpg_mj.report.landscape",
+                    recorder="hybridpg_mj.record.recorders:LandscapeRecording"),
+    ExperimentEntry("benchmark", "hybridpg_mj.experiments.benchmark:SPEC",
+                    help="the leaderboard: tasks x methods x starts x seeds",
+                    report="hybridpg_mj.report.benchmark",
+                    recorder="hybridpg_mj.record.recorders:BenchmarkRecording"),
+):
+    EXPERIMENTS.register(_entry)
 
 
 def load(name: str):
     """The :class:`Experiment` registered as ``name`` (imports its module)."""
-    if name not in EXPERIMENTS:
-        raise InputError(f"unknown experiment {name!r}; choose one of {', '.join(EXPERIMENTS)}")
-    return load_entry_point(EXPERIMENTS[name])
+    return EXPERIMENTS.get(name)
 
 
-def load_entry_point(entry_point: str):
-    """The object an ``"module:attribute"`` string names (a companion's SPEC)."""
-    from hybridpg_mj.interrupts import deferred
-
-    module, _, attr = entry_point.partition(":")
-    with deferred():  # a signal never leaves numpy or MuJoCo half-imported
-        return getattr(importlib.import_module(module), attr)
+def entry(name: str) -> ExperimentEntry:
+    """The :class:`ExperimentEntry` of ``name`` (imports nothing)."""
+    return EXPERIMENTS.entry(name)
 
 
 def sweep_rows(kind: str, summary: dict) -> list[dict]:

@@ -62,6 +62,7 @@ from hybridpg_mj.experiments.protocol import (
     Stage,
     Sweepable,
     build_config,
+    little_to_gain,
 )
 from hybridpg_mj.experiments.task import (
     build_plant,
@@ -691,13 +692,16 @@ def sweep_rows(summary: dict) -> list[dict]:
 
 
 SPEC = Experiment(
-    name="benchmark", help="the leaderboard: tasks x methods x starts x seeds",
+    name="benchmark",
     config_type=BenchmarkConfig, presets=CONFIG_PRESETS, run=run_benchmark,
     summarise=summary,
     out_name=lambda c: f"benchmark-{c.preset}"
                        + ("" if c.condition.name == "paper" else f"-{c.condition.name}"),
     preflight=preflight,
     failed_runs=lambda s: len(s["errors"]),
+    result_notices=lambda s: [line for task, t in s["tasks"].items() for line in
+                              little_to_gain(task, t["available_improvement"],
+                                             s["condition"]["name"])],
     iterations=lambda c: len(c.tasks) * len(c.methods),
     shortcuts=(Shortcut("--runs", "runs", "runs per seed, task, method and start",
                         bounds=(1, 10_000)),

@@ -147,10 +147,9 @@ def details(res: LandscapeResult) -> dict:
 
 
 SPEC = Experiment(
-    name="landscape", help="Figures 1, 2, 5: cost landscapes of Examples 1-2",
+    name="landscape",
     config_type=LandscapeConfig, presets={"default": LandscapeConfig}, run=run_landscape,
     summarise=summary, out_name=lambda c: f"landscape-example{int(c.example)}",
     iterations=lambda c: 2,  # the landscape, then its extra checks (Stage)
     shortcuts=(Shortcut("--example", "example", "Example 1 or 2", choices=lambda: [1, 2]),
-               Shortcut("--quick", "quick", "coarse grids (for tests)", switch=True)),
-    recordable=True)
+               Shortcut("--quick", "quick", "coarse grids (for tests)", switch=True)))

@@ -320,7 +320,7 @@ def config_record(res: MismatchResult) -> dict:
 
 
 SPEC = Experiment(
-    name="mismatch", help="hybrid warm starts from wrong or identified models",
+    name="mismatch",
     config_type=MismatchConfig, presets=CONFIG_PRESETS, run=run_mismatch, summarise=summary,
     out_name=lambda c: f"mismatch-{plant_name(c)}-{identifier(c.preset, 'preset')}",
     iterations=iterations, shortcuts=(*PLANT_SHORTCUTS, *SEARCH_SHORTCUTS),

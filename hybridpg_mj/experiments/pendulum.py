@@ -72,6 +72,7 @@ from hybridpg_mj.experiments.protocol import (
     Experiment,
     Shortcut,
     identifier,
+    little_to_gain,
     search_sweep,
 )
 from hybridpg_mj.experiments.task import (  # noqa: F401  (PendulumConfig's sub-configs)
@@ -390,6 +391,7 @@ def summary(res: PendulumResult) -> dict:
     return {
         "plant": Path(cfg.model).name if cfg.model else cfg.plant,
         "preset": cfg.preset,
+        "condition": cfg.task.condition.name,
         "task": res.task.record(),
         "linear_model": cfg.linear_model,
         "identification_samples": res.id_samples,
@@ -461,7 +463,7 @@ def timing(res: PendulumResult) -> dict:
 
 
 SPEC = Experiment(
-    name="pendulum", help="Figure 4: hybrid vs model-free on a pendulum plant",
+    name="pendulum",
     config_type=PendulumConfig, presets=CONFIG_PRESETS, run=run_pendulum, summarise=summary,
     out_name=lambda c: f"pendulum-{plant_name(c)}-{identifier(c.preset, 'preset')}",
     iterations=lambda c: c.search.M,
@@ -469,7 +471,8 @@ SPEC = Experiment(
                Shortcut("--seeds", "seeds", "several root seeds into one result, e.g. 0-4 or "
                         "0,3,7 (replaces --seed)", bounds=(0, 2**63 - 1))),
     plant_settings=plant_settings, notices=plant_notices, preflight=plant_preflight,
-    recordable=True,
+    result_notices=lambda s: little_to_gain(s["plant"], s["available_improvement"],
+                                            s["condition"], key="task.condition"),
     sweep=search_sweep(lambda c: 2 * c.runs * len(c.root_seeds),
                        lambda c: "per method" + ("" if len(c.root_seeds) == 1
                                                  else f" x {len(c.root_seeds)} seeds")))

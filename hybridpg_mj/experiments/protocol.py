@@ -52,6 +52,24 @@ class Shortcut:
     """Inclusive range of an integer value, checked when the flag is parsed."""
 
 
+MIN_AVAILABLE = 0.02
+"""Below this available improvement ``(C(K_lin) − C*) / C(K_lin)`` a task ranks nothing:
+the results say so (:func:`little_to_gain`)."""
+
+
+def little_to_gain(task: str, available: float, condition: str, key: str = "condition"
+                   ) -> list[str]:
+    """One notice if ``task`` leaves less than :data:`MIN_AVAILABLE` of ``C(K_lin)`` to
+    gain under ``condition``, else none (``key``: the setting that names the condition)."""
+    if not available < MIN_AVAILABLE:
+        return []
+    hint = (f"a distribution of initial states (--set {key}=spread)" if condition == "paper"
+            else f"a wider spread (--set {key}.initial.spread=[...])")
+    return [f"{task} under condition {condition} leaves {100 * available:.3g} % of C(K_lin) "
+            f"to gain (below {100 * MIN_AVAILABLE:g} %): its runs rank little; {hint} or "
+            f"another x0 may give more (docs/benchmark.md#conditions)"]
+
+
 FAILED_RUNS = 3
 """The exit status of a command whose results are written but some of whose runs failed
 (a method that raised, hung, died or broke the protocol), as ``hybridpg sweep``'s for
@@ -63,7 +81,6 @@ class Experiment:
     """Everything the jobs and the command line need to know about one experiment."""
 
     name: str
-    help: str
     config_type: type
     presets: Mapping[str, Callable[[], Any]]
     """Preset name -> a full config."""
@@ -83,18 +100,19 @@ class Experiment:
     notices: Callable[[Any], Sequence[str]] | None = None
     """``notices(config)``: lines the user should read before the run (e.g. an integrator
     switched); printed by the job, never by ``run``."""
-    recordable: bool = False
-    """Whether ``--rerun`` can record this experiment (:mod:`hybridpg_mj.record`)."""
+    result_notices: Callable[[Mapping], list[str]] | None = None
+    """``result_notices(summary)``: lines the user should read about the results (e.g. a
+    task that leaves nothing to gain); printed by the job after the files are written."""
     companion: Companion | None = None
     sweep: Sweepable | None = None
+    """How ``hybridpg sweep`` counts and tabulates one unit of this experiment; ``None``:
+    not a sweep kind."""
     failed_runs: Callable[[Mapping], int] | None = None
     """``failed_runs(summary)``: runs whose method broke the protocol (the command then
     exits with :data:`FAILED_RUNS`, its results written); ``None``: none can."""
     preflight: Callable[[Any], None] | None = None
     """``preflight(config)``: the checks that need more than the config (its plant's sizes
     and step), made before any work, in a run and in ``--print-config`` alike."""
-    """How ``hybridpg sweep`` counts and tabulates one unit of this experiment; ``None``:
-    not a sweep kind."""
 
 
 @dataclass(frozen=True)
@@ -229,6 +247,8 @@ class Companion:
     from the run's config and the shortcut flags the user gave (dotted key -> value,
     ``None``: not given)."""
     subdir: str
+    report: str
+    """The companion's report module."""
 
 
 MAX_THREADS = 256

@@ -449,14 +449,15 @@ def timing(res: SyntheticResult) -> dict:
 
 
 SPEC = Experiment(
-    name="synthetic", help="Figure 3: hybrid vs model-free over the scale of f",
+    name="synthetic",
     config_type=SyntheticConfig, presets=CONFIG_PRESETS, run=run_synthetic,
     summarise=summary, out_name=lambda c: f"synthetic-{identifier(c.preset, 'preset')}",
-    iterations=lambda c: c.search.M, shortcuts=SEARCH_SHORTCUTS, recordable=True,
+    iterations=lambda c: c.search.M, shortcuts=SEARCH_SHORTCUTS,
     sweep=search_sweep(lambda c: 2 * c.runs * len(c.ells),
                        lambda c: f"per method x {len(c.ells)} ell"
                                  + ("s" if len(c.ells) != 1 else "")),
     companion=Companion(
         "--theory", "also measure the ℓ threshold against Theorem 1 on 20 fixed systems (5 "
         "when --runs < 20): theory/threshold.json", "hybridpg_mj.experiments.theory:SPEC",
-        "hybridpg_mj.experiments.theory:companion_config", "theory"))
+        "hybridpg_mj.experiments.theory:companion_config", "theory",
+        "hybridpg_mj.report.theory"))

@@ -451,6 +451,6 @@ def _run(config: ThresholdConfig, progress: Callable | None = None) -> Threshold
 
 
 SPEC = Experiment(
-    name="theory", help="the empirical ℓ threshold against Theorem 1 on fixed systems",
+    name="theory",
     config_type=ThresholdConfig, presets={"default": ThresholdConfig}, run=_run,
     summarise=threshold_summary, out_name=lambda c: "theory", iterations=lambda c: 0)

@@ -20,6 +20,7 @@ from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.protocol import Experiment, config_document
 from hybridpg_mj.files.outdir import ResultsDir, check_out_dir
 from hybridpg_mj.jobs.memo import optimum_memo
+from hybridpg_mj.registry import load
 
 
 class CallbackList:
@@ -67,15 +68,16 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
     wants_recording = rerun is not None and (
         getattr(rerun, "rerun", False) or getattr(rerun, "rerun_connect", None) is not None
         or getattr(rerun, "rerun_serve", False))
-    if wants_recording and not exp.recordable:
+    recorder_target = experiments.entry(exp.name).recorder
+    if wants_recording and recorder_target is None:
         raise InputError(f"{exp.name} has no Rerun recording; drop --rerun/--rerun-connect/"
                          "--rerun-serve")
     side = None
     if companion:
         if exp.companion is None:
             raise InputError(f"{exp.name} has no companion experiment")
-        make_config = experiments.load_entry_point(exp.companion.config)
-        side = (experiments.load_entry_point(exp.companion.experiment),
+        make_config = load(exp.companion.config)
+        side = (load(exp.companion.experiment),
                 make_config(config, dict(shortcuts or {})))
     doc = config_document(exp, config)
     with ResultsDir(out, force) as d:
@@ -87,7 +89,7 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
                 from hybridpg_mj.record.recorders import open_recorder
                 from hybridpg_mj.record.sinks import sinks_from_args
 
-            recorder = open_recorder(exp.name, sinks_from_args(rerun, d.path), config)
+            recorder = open_recorder(recorder_target, sinks_from_args(rerun, d.path), config)
             if recorder.web_url and on_web_url is not None:
                 on_web_url(recorder.web_url)
         for line in (exp.notices(config) if exp.notices is not None else ()):
@@ -101,11 +103,13 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
             summary = report.load(exp.name).write(res, d)
             side_summary = None
             if side_res is not None:
-                side_summary = report.load(side[0].name).write(side_res,
+                side_summary = report.module(exp.companion.report).write(side_res,
                                                                d.sub(exp.companion.subdir))
         if recorder is not None:  # not held back: compacting a recording may take a while,
             recorder.finish(res, summary, doc)  # and a signal discards the partial directory
         for line in (recorder.notices if recorder is not None else ()):
+            notice(line)
+        for line in (exp.result_notices(summary) if exp.result_notices is not None else ()):
             notice(line)
     return RunOutcome(Path(out), summary, side_summary,
                       recorder.web_url if recorder is not None else None, res)

@@ -74,8 +74,11 @@ from hybridpg_mj.jsonio import dumps, jsonable
 RESERVED = ("kind", "name", "preset", "set", "grid")
 TOP_LEVEL = ("experiment", "description")
 MAX_UNITS = 100_000
-KINDS = ("pendulum", "synthetic", "benchmark")
-"""The experiments a sweep can run: those that declare how (``Experiment.sweep``)."""
+
+
+def sweep_kinds() -> list[str]:
+    """The experiments a sweep can run: those whose spec says how (``Experiment.sweep``)."""
+    return [k for k in experiments.EXPERIMENTS if experiments.load(k).sweep is not None]
 
 
 # ----------------------------------------------------------------------------- the plan
@@ -127,9 +130,10 @@ def load_plan(path: Path) -> Plan:
     for i, entry in enumerate(entries):
         at = f"{where}: experiment {i + 1}"
         kind = entry.get("kind")
-        if not isinstance(kind, str) or kind not in KINDS:
-            raise InputError(f"{at}: kind must be one of {', '.join(KINDS)}, got "
-                             f"{kind!r}")
+        if not (isinstance(kind, str) and kind in experiments.EXPERIMENTS
+                and experiments.load(kind).sweep is not None):
+            raise InputError(f"{at}: kind must be one of {', '.join(sweep_kinds())}, got "
+                             f"{kind!r}"[:300])
         at = f"{at} ({kind})"
         exp = experiments.load(kind)
         preset = entry.get("preset", "default")

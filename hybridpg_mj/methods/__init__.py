@@ -16,10 +16,7 @@ names it in ``methods``.
 
 from __future__ import annotations
 
-import importlib
-from importlib.metadata import entry_points
-
-from hybridpg_mj.errors import InputError
+from hybridpg_mj.registry import Entry, Registry
 
 GROUP = "hybridpg.methods"
 """The entry-point group third-party methods register in."""
@@ -41,35 +38,25 @@ BUILT_IN: dict[str, str] = {
 """The methods this package ships: name -> ``"module:attribute"`` of its MethodSpec."""
 
 
+def _registry() -> Registry:
+    reg: Registry = Registry("method", of_type="hybridpg_mj.methods.protocol:MethodSpec",
+                             group=GROUP)
+    for name, target in BUILT_IN.items():
+        reg.register(Entry(name, target))
+    return reg
+
+
+METHODS = _registry()
+"""Every method, built in and registered by other distributions (``hybridpg methods``)."""
+
+
 def registry() -> dict[str, tuple[str, str]]:
     """Every method: name -> (``"module:attribute"``, where it comes from: ``"built-in"``
     or the distribution that registered it)."""
-    out = {name: (target, "built-in") for name, target in BUILT_IN.items()}
-    for ep in entry_points(group=GROUP):
-        if ep.name in out:
-            continue  # a plug-in cannot replace a built-in method
-        out[ep.name] = (ep.value, ep.dist.name if ep.dist is not None else "unknown")
-    return out
+    return {name: (e.target, e.source) for name, e in METHODS.entries().items()}
 
 
 def load(name: str):
-    """The :class:`~hybridpg_mj.methods.protocol.MethodSpec` registered as ``name``."""
-    from hybridpg_mj.interrupts import deferred
-    from hybridpg_mj.methods.protocol import MethodSpec
-
-    known = registry()
-    if name not in known:
-        raise InputError(f"unknown method {name!r}; choose one of {', '.join(known)} "
-                         f"(hybridpg methods)")
-    target, source = known[name]
-    module, _, attr = target.partition(":")
-    try:
-        with deferred():
-            spec = getattr(importlib.import_module(module), attr)
-    except Exception as err:  # a plug-in that does not import is named, not a traceback
-        raise InputError(f"method {name} ({source}): {target} does not load: "
-                         f"{type(err).__name__}: {err}") from None
-    if not isinstance(spec, MethodSpec):
-        raise InputError(f"method {name} ({source}): {target} is a {type(spec).__name__}, "
-                         f"not a MethodSpec")
-    return spec
+    """The :class:`~hybridpg_mj.methods.protocol.MethodSpec` registered as ``name`` (an
+    :class:`~hybridpg_mj.errors.InputError` for an unknown name or one that does not load)."""
+    return METHODS.get(name)

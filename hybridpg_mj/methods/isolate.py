@@ -24,7 +24,6 @@ worker (they ignore SIGINT themselves, so one line is all the user sees).
 
 from __future__ import annotations
 
-import importlib
 import signal
 import sys
 import threading
@@ -92,8 +91,9 @@ def _worker(conn, target: str, settings: Any, K0: np.ndarray, rng: np.random.Gen
     except (ImportError, ValueError, OSError):
         pass
     try:
-        module, _, attr = target.partition(":")
-        spec = getattr(importlib.import_module(module), attr)
+        from hybridpg_mj.registry import load
+
+        spec = load(target)
         proxy = ProxyOracle(conn, p, n, T, budget)
 
         def report(K) -> None:

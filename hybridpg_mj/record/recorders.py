@@ -1,4 +1,4 @@
-"""One recorder per recordable experiment, behind one shape.
+"""One recorder per recordable experiment (its entry's ``recorder``), behind one shape.
 
 :func:`open_recorder` gives an object that is called with every search iterate (the live
 part: learning curves as they come) and whose ``finish(result, summary, config)`` logs what
@@ -13,7 +13,7 @@ from typing import Any
 from hybridpg_mj.record.sinks import RerunSinks, compact
 
 
-class _Pendulum:
+class PendulumRecording:
     def __init__(self, sinks: RerunSinks, config: Any):
         from hybridpg_mj.config import to_dict
         from hybridpg_mj.errors import InputError
@@ -42,7 +42,7 @@ class _Pendulum:
         compact(self.sinks.file)
 
 
-class _Synthetic(_Pendulum):
+class SyntheticRecording(PendulumRecording):
     def __init__(self, sinks: RerunSinks, config: Any):
         from hybridpg_mj.config import to_dict
         from hybridpg_mj.record.synthetic import SyntheticRecorder
@@ -58,19 +58,20 @@ class _Synthetic(_Pendulum):
         compact(self.sinks.file)
 
 
-class _Landscape:
+class LandscapeRecording:
     """A landscape has no iterates: it is recorded after the fact, on every sink (a viewer
     to stream to is checked before the run)."""
 
     web_url = None
     notices: list[str] = []
+    what = "landscape"
 
     def __init__(self, sinks: RerunSinks, config: Any):
         from hybridpg_mj.errors import InputError
         from hybridpg_mj.record.sinks import check_reachable
 
         if sinks.serve:
-            raise InputError("landscape is recorded when it is done, not live: drop "
+            raise InputError(f"{self.what} is recorded when it is done, not live: drop "
                              "--rerun-serve (--rerun writes the file, --rerun-connect streams "
                              "it to a running viewer)")
         if sinks.connect is not None:
@@ -88,10 +89,21 @@ class _Landscape:
         compact(self.sinks.file)
 
 
-RECORDERS = {"pendulum": _Pendulum, "synthetic": _Synthetic, "landscape": _Landscape}
-"""Experiment name -> recorder class (the experiments whose SPEC says ``recordable``)."""
+class BenchmarkRecording(LandscapeRecording):
+    """A leaderboard is recorded from its result when it is done (its learning curves)."""
+
+    what = "benchmark"
+
+    def finish(self, res, summary: dict, config: dict) -> None:
+        from hybridpg_mj.record.benchmark import benchmark_recording
+
+        self.notices = benchmark_recording(res, summary, config, self.sinks)
+        compact(self.sinks.file)
 
 
-def open_recorder(name: str, sinks: RerunSinks, config: Any):
-    """The recorder of experiment ``name`` on ``sinks``, for a run of ``config``."""
-    return RECORDERS[name](sinks, config)
+def open_recorder(target: str, sinks: RerunSinks, config: Any):
+    """The recorder ``target`` (``"module:class"``, an experiment entry's ``recorder``) on
+    ``sinks``, for a run of ``config``."""
+    from hybridpg_mj.registry import load
+
+    return load(target)(sinks, config)

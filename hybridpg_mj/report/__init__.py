@@ -8,24 +8,19 @@ summary`` (every file of a run into an open :class:`~hybridpg_mj.files.outdir.Re
 
 from __future__ import annotations
 
-import importlib
 from types import ModuleType
-
-REPORTS: dict[str, str] = {
-    "pendulum": "hybridpg_mj.report.pendulum",
-    "synthetic": "hybridpg_mj.report.synthetic",
-    "mismatch": "hybridpg_mj.report.mismatch",
-    "landscape": "hybridpg_mj.report.landscape",
-    "theory": "hybridpg_mj.report.theory",
-    "benchmark": "hybridpg_mj.report.benchmark",
-}
-"""Experiment name -> its report module (imported when used: matplotlib is slow to load)."""
 
 
 def load(name: str) -> ModuleType:
-    """The report module of experiment ``name`` (imported with SIGINT and SIGTERM held back,
-    so that a signal never leaves matplotlib half-imported)."""
-    from hybridpg_mj.interrupts import deferred
+    """The report module of experiment ``name`` (its entry's ``report``; imported with
+    SIGINT and SIGTERM held back, so that a signal never leaves matplotlib half-imported)."""
+    from hybridpg_mj.experiments import entry
 
-    with deferred():
-        return importlib.import_module(REPORTS[name])
+    return module(entry(name).report)
+
+
+def module(target: str) -> ModuleType:
+    """The report module ``target`` names (a companion's ``report``)."""
+    from hybridpg_mj.registry import load as load_target
+
+    return load_target(target)
