@@ -1,6 +1,6 @@
 """The verdict: is ``u = -K x`` a stabilising controller of the nonlinear plant from ``x0``?
 
-(About 400 lines: the classes, the remainder bound, the certificate and the judge are one
+(One module: the classes, the remainder bound, the certificate and the judge are one
 definition; the fixed-window rule it is compared with sits at the end.)
 
 Every evaluated gain gets one of five outcome classes (worst first in :data:`SEVERITY`):

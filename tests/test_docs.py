@@ -91,3 +91,36 @@ def test_documented_command_is_accepted(where, line, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "hybridpg_mj", *argv], capture_output=True,
                           text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, f"{where}: hybridpg {line}\n{proc.stderr}"
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces -> -."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def _anchors(path: Path) -> set[str]:
+    return {_slug(m.group(1)) for m in re.finditer(r"^#+ (.+)$", path.read_text(), re.M)}
+
+
+def test_every_link_and_anchor_in_the_docs_and_docstrings_exists():
+    """Links between the Markdown files (and the ``docs/FILE.md#anchor`` pointers in the
+    package's docstrings and messages) name files and headings that exist."""
+    root = Path(__file__).resolve().parents[1]
+    wrong = []
+    pages = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    for page in pages:
+        for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text()):
+            if re.match(r"[a-z]+://", target):
+                continue
+            file, _, anchor = target.partition("#")
+            dest = (page.parent / file) if file else page
+            if not dest.exists():
+                wrong.append(f"{page.name}: {target} (no such file)")
+            elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
+                wrong.append(f"{page.name}: {target} (no such heading)")
+    for source in sorted((root / "hybridpg_mj").rglob("*.py")):
+        for file, anchor in re.findall(r"(docs/[\w.]+\.md|README\.md)#([\w-]+)",
+                                       source.read_text()):
+            if anchor not in _anchors(root / file):
+                wrong.append(f"{source.relative_to(root)}: {file}#{anchor}")
+    assert wrong == []

@@ -404,12 +404,34 @@ def test_a_leaderboard_sweep_plans_and_plots(board, tmp_path, capsys):
     assert plan[-1].startswith("2 units, sample budget 76,800")
     out = board.parent / "ref"
     assert main(["plot", str(out)]) == 0
-    table = (out / "figures" / "leaderboard.md").read_text().splitlines()
-    assert table[0] == "| method | start | cartpole-analytic | cartpole |"
-    assert [line.split(" | ")[:2] for line in table[2:]] == [
+    text = (out / "figures" / "leaderboard.md").read_text()
+    assert text.startswith("## Condition `paper`\n")
+    lines = text.splitlines()
+    head = lines.index("| method | start | cartpole-analytic | cartpole |")
+    assert [line.split(" | ")[:2] for line in lines[head + 2:head + 6]] == [
         ["| zo-natural", "k_lin"], ["| zo-natural", "box"], ["| nelder-mead", "k_lin"],
         ["| nelder-mead", "box"]]
     assert (out / "figures" / "board_vs_tasks.png").stat().st_size > 0
+
+
+def test_the_sweep_leaderboard_keeps_each_condition_apart(board):
+    """Two conditions of the same tasks and methods: one section each, no cell of one
+    overwritten by the other's."""
+    import copy
+
+    from hybridpg_mj.report.sweep import leaderboard
+
+    summary = json.loads(_summary(board.parent / "ref"))
+    other = copy.deepcopy(summary["points"])
+    for p in other:
+        p["summary"]["condition"]["name"] = "spread"
+        for r in p["summary"]["leaderboard"]:
+            r["stabilised_rate"] = 0.25
+    text = leaderboard({"points": summary["points"] + other})
+    paper, spread = text.split("## Condition `spread`")
+    assert paper.startswith("## Condition `paper`")
+    assert " 25 % ·" not in paper and paper.count(" 100 % ·") + paper.count(" 0 % ·") >= 8
+    assert spread.count(" 25 % ·") == 8
 
 
 @pytest.mark.ray

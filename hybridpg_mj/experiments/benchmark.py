@@ -25,7 +25,7 @@ A method that raises, reports a wrong shape or a non-finite gain fails its own r
 error recorded (``error``); a plug-in's runs run in worker processes with a time and a
 memory limit (:mod:`~hybridpg_mj.methods.isolate`); the other runs go on.
 
-(About 470 lines: the config, the run over tasks and the leaderboard's metrics share the
+(One module: the config, the run over tasks and the leaderboard's metrics share the
 indexing of runs by task, method, start and seed; how one method's runs are run and judged
 is :mod:`hybridpg_mj.methods.runs`, the statistics are
 :mod:`~hybridpg_mj.experiments.statistics`.)
@@ -49,6 +49,7 @@ from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments import pendulum
 from hybridpg_mj.experiments import statistics as st
 from hybridpg_mj.experiments.common import (
+    MAX_ENV_STEPS,
     ROW_BYTES,
     check_footprint,
     optimum_key,
@@ -154,7 +155,7 @@ class BenchmarkConfig:
     """Seconds a plug-in's run may think in all (the engine's time not counted)."""
     memory_limit_gib: float = 4.0
     """Address space of a plug-in's worker process."""
-    max_env_steps: float = 2e10
+    max_env_steps: float = MAX_ENV_STEPS
     """Refuse, before any work, a config whose estimated env-steps exceed this (about 9 h at
     600 k steps/s); raise it to run a larger one."""
 

@@ -169,7 +169,7 @@ def run_mismatch(config: MismatchConfig,
                  progress: Callable[[Iteration], None] | None = None) -> MismatchResult:
     """The sweep (pure: progress through the callback).
 
-    (About 100 lines: one batch of searches over every wrong and identified model needs the
+    (One function: one batch of searches over every wrong and identified model needs the
     models, their gains and the runs' indexing in one scope.)"""
     config.validate()
     config = pin_model(config)

@@ -1,7 +1,7 @@
 """The cart-pole experiment of the paper's Section 4.2 (Figure 4): hybrid vs model-free,
 on any plant with a task card (``--plant``) or any MJCF file (``--model``).
 
-(About 470 lines: the config, the run and the metrics of one figure share the indexing of
+(One module: the config, the run and the metrics of one figure share the indexing of
 runs by method and root seed; what other experiments share is in ``task.py``.)
 
 Both methods run Algorithm 1 with the same search settings on the same plant:

@@ -63,6 +63,7 @@ import numpy as np
 from hybridpg_mj.config import to_dict
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
+    MAX_ENV_STEPS,
     METHODS,
     ROW_BYTES,
     check_footprint,
@@ -151,7 +152,7 @@ class SyntheticConfig:
     """Rollout threads (the numpy plant is single-threaded; kept for the CLI)."""
     verdict: VerdictConfig = VerdictConfig(horizon_s=100.0, max_horizon_s=400.0, chunk_s=100.0)
     """How a gain is judged (``dt = 1``: seconds are steps); C(K) sums over ``horizon_s``."""
-    max_env_steps: float = 2e10
+    max_env_steps: float = MAX_ENV_STEPS
     """Refuse, before any work, a config whose estimated env-steps exceed this (about 9 h at
     600 k steps/s); raise it to run a larger one."""
 

@@ -23,6 +23,7 @@ from hybridpg_mj.conditions import (
 )
 from hybridpg_mj.control import LQRError, identify_least_squares, lqr
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.experiments.common import MAX_ENV_STEPS
 from hybridpg_mj.experiments.protocol import Shortcut, identifier
 from hybridpg_mj.plants import ModelError, Plant, TaskCard, task, user_card
 from hybridpg_mj.plants.tasks import default_x0, relative_box, sign_box
@@ -486,7 +487,7 @@ class PlantRunConfig:
     gain of the runs if that is lower (``summary.k_star_start`` says which)."""
     k_star_always: bool = False
     """Try every start of ``k_star_scales`` even when BFGS from the first converged."""
-    max_env_steps: float = 2e10
+    max_env_steps: float = MAX_ENV_STEPS
     """Refuse, before any work, a config whose estimated env-steps exceed this (about 9 h at
     600 k steps/s); raise it to run a larger one."""
 

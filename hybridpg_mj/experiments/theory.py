@@ -1,6 +1,6 @@
 """Theorem 1 of the paper, in numbers: the constants of Assumptions 1–4 and the bounds on ℓ.
 
-(About 430 lines: the constants of four assumptions, the three bounds built from them and
+(One module: the constants of four assumptions, the three bounds built from them and
 the empirical threshold they are compared with are one derivation, kept in one place.)
 
 For a system ``x' = A x + B u + f(x)`` with cost ``(Q, R)`` and a finite initial support,
@@ -141,14 +141,12 @@ def visited_radius(A: np.ndarray, B: np.ndarray, K: np.ndarray, x0s: np.ndarray,
 
 @dataclass(frozen=True)
 class Bounds:
-    """Theorem 1's sufficient bounds on ``(ℓ, ℓ')`` and the landscape constants."""
+    """Theorem 1's sufficient bounds on ``(ℓ, ℓ')`` and the radius they hold in."""
 
     ell: float
     ell_prime: float
     delta: float
     """Radius of the strongly convex region Λ(δ) around K_lin."""
-    mu: float
-    h: float
 
 
 @dataclass(frozen=True)
@@ -178,13 +176,6 @@ class AssumptionConstants:
     stability_ell: float
     """Lemma 2 alone: ``ℓ ≤ (1 − ρ_0) / (4 c_0)``."""
 
-    @property
-    def satisfied(self) -> bool | None:
-        """Whether the estimated ``ℓ_f, ℓ'_f`` meet the (constants = 1) theorem bounds."""
-        if self.ell_f is None:
-            return None
-        return self.ell_f <= self.theorem.ell and self.ell_prime_f <= self.theorem.ell_prime
-
 
 def _bounds(sigma: float, sigma_x: float, Gamma: float, c: float, rho: float, D0: float,
             k: float) -> Bounds:
@@ -194,8 +185,6 @@ def _bounds(sigma: float, sigma_x: float, Gamma: float, c: float, rho: float, D0
         ell=ss**2 * (1 - rho) ** 8 / (k * Gamma**9 * c**15 * D0**4),
         ell_prime=ss**2 * (1 - rho) ** 8 / (k * Gamma**9 * c**18 * D0**5),
         delta=ss * (1 - rho) ** 4 / (np.sqrt(k) * Gamma**5 * c**7 * D0**2),
-        mu=ss,
-        h=(5 if k > 1 else 1) * Gamma**4 * c**4 * D0**2 / (1 - rho) ** 2,
     )
 
 

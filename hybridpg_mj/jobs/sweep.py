@@ -1,6 +1,6 @@
 """``hybridpg sweep FILE.toml --out DIR``: grids of experiments as independent, resumable units.
 
-(About 550 lines: the file schema, its validation, the unit plan, the directory protocol and
+(One module: the file schema, its validation, the unit plan, the directory protocol and
 the command are one contract read top to bottom; the backends and the maps are apart.)
 
 The sweep file (TOML; JSON also read) is a list of experiments, each a preset plus fixed

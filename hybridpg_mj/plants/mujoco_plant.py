@@ -1,6 +1,6 @@
 """MuJoCo plants: an MJCF model stepped for many systems at once by ``mujoco.batch``.
 
-(About 400 lines: loading and checking a user MJCF, the equilibrium search and the batched
+(One module: loading and checking a user MJCF, the equilibrium search and the batched
 simulator belong together.)
 
 The state is the *deviation from the equilibrium*: ``x = [qpos − qpos_eq, qvel]`` of the

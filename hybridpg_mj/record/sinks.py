@@ -49,10 +49,6 @@ class RerunSinks:
     serve_web_port: int = DEFAULT_SERVE_WEB_PORT
     """Port of the hosted web viewer (only with ``serve``)."""
 
-    @property
-    def enabled(self) -> bool:
-        return self.file is not None or self.connect is not None or self.serve
-
 
 def sinks_from_args(args, out_dir: Path) -> RerunSinks | None:
     """The sinks that ``rerun``, ``rerun_connect``, ``rerun_serve`` (attributes of ``args``)

@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -142,25 +143,35 @@ def markdown(s: dict) -> str:
     return "\n".join(lines)
 
 
-def pivot(rows: list[dict]) -> str:
-    """Leaderboard rows as one Markdown table with a column per task: each cell is
-    "stabilised · median samples to 98 % [95 %] · runs that reached 98 % / runs"."""
+def samples_cell(r: dict) -> str:
+    """"stabilised · median samples to 98 % [95 %] · runs that reached 98 % / runs"."""
+    reached = round(r["reached_98pct_rate"] * r["runs"])
+    return (f"{100 * r['stabilised_rate']:.0f} % · {_count(r['samples_to_98pct'])} "
+            f"[{_count(r['samples_to_98pct_lo'])}, {_count(r['samples_to_98pct_hi'])}] · "
+            f"{reached}/{r['runs']}")
+
+
+def reach_cell(r: dict) -> str:
+    """"runs that reached 50 / 90 / 98 % of the available improvement, of runs" and, where
+    the row carries it, " · IQM of the final progress [95 %]"."""
+    cell = "/".join(str(round(r[f"reached_{q}pct_rate"] * r["runs"])) for q in (50, 90, 98))
+    cell += f" of {r['runs']}"
+    if r.get("iqm") is not None:
+        cell += f" · {r['iqm']:.2f} [{r['iqm_lo']:.2f}, {r['iqm_hi']:.2f}]"
+    return cell
+
+
+def pivot(rows: list[dict], cell: Callable[[dict], str] = samples_cell) -> str:
+    """Leaderboard rows as one Markdown table with a column per task, a row per method and
+    start, each cell ``cell(row)`` (default :func:`samples_cell`)."""
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     keys = list(dict.fromkeys((r["method"], r["start"]) for r in rows))
-    cell = {(r["task"], r["method"], r["start"]): r for r in rows}
+    by = {(r["task"], r["method"], r["start"]): r for r in rows}
     lines = ["| method | start | " + " | ".join(md_cell(t) for t in tasks) + " |",
              "|---|---|" + "---|" * len(tasks)]
     for method, start in keys:
-        cells = []
-        for t in tasks:
-            r = cell.get((t, method, start))
-            if r is None:
-                cells.append("")
-                continue
-            reached = round(r["reached_98pct_rate"] * r["runs"])
-            cells.append(f"{100 * r['stabilised_rate']:.0f} % · {_count(r['samples_to_98pct'])}"
-                         f" [{_count(r['samples_to_98pct_lo'])}, "
-                         f"{_count(r['samples_to_98pct_hi'])}] · {reached}/{r['runs']}")
+        cells = [cell(by[t, method, start]) if (t, method, start) in by else ""
+                 for t in tasks]
         lines.append(f"| {md_cell(method)} | {md_cell(start)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

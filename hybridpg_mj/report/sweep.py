@@ -234,13 +234,36 @@ def table(summary: dict) -> str:
 
 
 def leaderboard(summary: dict) -> str:
-    """The leaderboard points' rows as one Markdown table (a column per task; empty if the
-    sweep has no benchmark point).  Each task's C* is its own unit's."""
-    from hybridpg_mj.report.benchmark import pivot
+    """The leaderboard points as Markdown, a section per condition (empty if the sweep has
+    no benchmark point): each task's references, then two tables with a column per task —
+    stabilised · samples to 98 % · reached 98 %, and the runs that reached 50 / 90 / 98 %
+    with the IQM of the final progress (a unit of one task: that task's).  Each task's C*
+    is its own unit's."""
+    from hybridpg_mj.report.benchmark import pivot, reach_cell
 
-    rows = [r for p in summary["points"] if p["kind"] == "benchmark" and p["summary"]
-            for r in p["summary"]["leaderboard"]]
-    return pivot(rows) if rows else ""
+    by: dict[str, list[dict]] = {}
+    for p in summary["points"]:
+        if p["kind"] == "benchmark" and p["summary"]:
+            by.setdefault(p["summary"]["condition"]["name"], []).append(p["summary"])
+    parts = []
+    for condition, sums in by.items():
+        rows, refs = [], []
+        for s in sums:
+            iqm = {(a["method"], a["start"]): a for a in s["aggregates"]} \
+                if len(s["tasks"]) == 1 else {}
+            rows += [{**r, **{k: iqm[r["method"], r["start"]][k] for k in
+                              ("iqm", "iqm_lo", "iqm_hi") if (r["method"], r["start"]) in iqm}}
+                     for r in s["leaderboard"]]
+            refs += [f"{t}: C(K_lin) = {v['c_lin']:.6g}, C* = {v['c_star']:.6g}, "
+                     f"{100 * v['available_improvement']:.2f} % available, model "
+                     f"{v['model']['kind']}" for t, v in s["tasks"].items()]
+        parts += [f"## Condition `{condition}`", "; ".join(refs),
+                  "stabilised · median samples to 98 % [95 %] · runs that reached 98 %",
+                  pivot(rows),
+                  "runs that reached 50 / 90 / 98 % of the available improvement · IQM of "
+                  "the final progress (clipped to [−1, 1]) [95 %, stratified bootstrap]",
+                  pivot(rows, reach_cell)]
+    return "\n\n".join(parts)
 
 
 # ----------------------------------------------------------------------- figures per grid axis

@@ -189,18 +189,9 @@ class SearchResult:
     on average)."""
 
     @property
-    def K_final(self) -> np.ndarray:
-        return self.K[:, -1]
-
-    @property
     def stabilised(self) -> np.ndarray:
         """``(runs,)`` the run never failed: its final gain is ``converged`` or ``slow``."""
         return self.failed_at < 0
-
-    @property
-    def outcome_final(self) -> np.ndarray:
-        """``(runs,)`` the verdict on each run's last gain."""
-        return self.outcome[:, -1]
 
 
 def policy_search(
@@ -229,7 +220,7 @@ def policy_search(
     not used again).  A run whose ``K_m`` has ``ρ(A − B K_m) ≥ 1`` on the model does not go
     ahead at all: that verdict fails whatever the simulation shows.
 
-    (About 200 lines, one function on purpose, as brax's ``train``: the loop's state is
+    (One function on purpose, as brax's ``train``: the loop's state is
     the arrays below, and every step rule and estimator reads and writes them in place.)"""
     config.validate()
     K0 = np.asarray(K0, dtype=float)
