@@ -26,8 +26,8 @@ Conditions are named and compose with ``+``: ``paper`` (all defaults), ``spread`
 around ``x0`` with the card's spread), ``origin`` (a box around the equilibrium),
 ``gaussian``, ``wrong`` (the card's wrong model), ``identified``, ``noisy`` (the card's
 noise); ``spread+wrong`` is a box and a wrong model.  A config takes the name
-(``--set condition=spread+noisy``) or the table; ``--set condition.noise.sensor=0.02``
-changes one field.
+(``--set condition=spread+noisy``) or the table; a later ``--set
+condition.noise.sensor=0.02`` changes one field of it.
 
 Common random numbers: the ``k``-th rollout of run ``j`` of one seed and start sees the
 same ``x0`` and noise draws whatever the method (its own stream,
@@ -150,8 +150,11 @@ class ConditionConfig:
 
     @staticmethod
     def from_name(name: str) -> dict:
-        """The table of a named condition (``spread+noisy``; :func:`named`)."""
-        return named(name)
+        """The whole table of a named condition (``spread+noisy``; :func:`named`): a name
+        replaces every field, so a later setting of one field changes only that one."""
+        from hybridpg_mj.config import from_dict, to_dict
+
+        return to_dict(from_dict(ConditionConfig, named(name)))
 
     def validate(self) -> None:
         identifier(self.name, "condition.name")

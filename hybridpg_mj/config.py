@@ -47,9 +47,19 @@ def _check_keys(cls: type, data: Mapping, prefix: str = "") -> None:
             name = f"{prefix}{key}"
             raise InputError(f"unknown config key {name if len(name) <= 80 else short_repr(name)}"
                              f" (known: {known})")
-        sub = hints[key]
-        if dataclasses.is_dataclass(sub) and isinstance(value, Mapping):
+        sub = _dataclass_of(hints[key])
+        if sub is not None and isinstance(value, Mapping):
             _check_keys(sub, value, f"{prefix}{key}.")
+
+
+def _dataclass_of(hint: Any) -> type | None:
+    """The dataclass a field holds (``X`` or ``X | None``), else ``None``."""
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return hint
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if len(args) == 1 and isinstance(args[0], type) and dataclasses.is_dataclass(args[0]):
+        return args[0]
+    return None
 
 
 _HINTS: dict[type, dict] = {}

@@ -100,6 +100,19 @@ def other_cases(tmp) -> list[tuple[list[str], str]]:
             ([name, "--runs", "x"], "--runs"), ([name, "--runs", "1e9"], "--runs"),
             ([name, "--threads", "0"], "--threads"), ([name, "--threads", "100000"], "--threads"),
         ]
+    for name, key in (("benchmark", "condition"), ("pendulum", "task.condition")):
+        cases += [  # issue 27: conditions
+            ([name, "--set", f"{key}=spread+nope", "--print-config"], "nope"),
+            ([name, "--set", f"{key}.initial.spread=[-0.1,0,0,0]", "--print-config"], "spread"),
+            ([name, "--set", f"{key}.initial.kind=cube", "--print-config"], "kind"),
+            ([name, "--set", f"{key}={key == 'condition' and 1 or 2}", "--print-config"],
+             "condition"),
+            ([name, "--set", f"{key}=wrong", "--set", f"{key}.model.errors.nope=2",
+              "--print-config"], "nope"),
+            ([name, "--set", f"{key}=wrong", "--set", f"{key}.model.errors.pole_mass=-1",
+              "--print-config"], "pole_mass"),
+            ([name, "--set", f"{key}.noise.process=NaN", "--print-config"], "process"),
+        ]
     for name in ("pendulum", "mismatch"):
         cases += [
             ([name, "--config", str(tmp / "synthetic.json"), "--print-config"], "synthetic"),

@@ -195,7 +195,10 @@ def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
         if kind != exp.name:
             raise InputError(f"--config {config_file} is a {kind!r} config, not {exp.name!r}")
     short = nest({k: v for k, v in shortcuts.items() if v is not None})
-    config = build_config(exp, preset, [data, short, overrides_to_dict(overrides)])
+    # each --set its own layer: a name (condition=spread+noisy) is expanded before a later
+    # --set changes one of its fields (condition.noise.sensor=0.02)
+    config = build_config(exp, preset, [data, short, *(overrides_to_dict([o])
+                                                        for o in overrides)])
     check_config(exp, config)
     return config
 
