@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _config(condition: str = "paper", **kw) -> benchmark.BenchmarkConfig:
     from hybridpg_mj.config import from_dict
 
-    base = {"tasks": ["cartpole-analytic"], "methods": [{"name": "zo"}], "seeds": [0, 3],
+    base = {"tasks": ["cartpole"], "methods": [{"name": "zo"}], "seeds": [0, 3],
             "runs": 2, "budget": 3 * 4800, "init_batch": 512, "condition": condition}
     return from_dict(benchmark.BenchmarkConfig, {**base, **kw})
 
@@ -36,7 +36,7 @@ def _config(condition: str = "paper", **kw) -> benchmark.BenchmarkConfig:
 @pytest.mark.parametrize("condition", ["paper", "spread+noisy"])
 def test_built_in_numbers_equal_the_pendulum_experiment(condition):
     pc = build_config(pendulum.SPEC, "default", [{
-        "plant": "cartpole-analytic", "runs": 2, "seeds": [0, 3], "search": {"M": 3},
+        "plant": "cartpole", "runs": 2, "seeds": [0, 3], "search": {"M": 3},
         "init_batch": 512, "task": {"condition": condition}}])
     pr = pendulum.run_pendulum(pc)
     ps = pendulum.summary(pr)
@@ -138,7 +138,7 @@ def test_rollouts_share_draws_across_methods_and_the_evaluation_set_is_fixed(mon
     assert len(np.unique(x0, axis=0)) == len(x0)  # one fresh draw per rollout
     states = a.tasks[0].states
     np.testing.assert_array_equal(states, b.tasks[0].states)
-    c = task("cartpole-analytic")
+    c = task("cartpole")
     initial = initial_of(ConditionConfig(name="s", initial=InitialConfig(kind="box")),
                          np.array(c.x0), np.array(c.spread))
     np.testing.assert_array_equal(states, evaluation_set(initial, 8))
@@ -153,7 +153,7 @@ def test_noise_never_enters_c_or_the_verdict():
     assert (q.c_lin, q.c_star) == (n.c_lin, n.c_star)
     np.testing.assert_array_equal(q.k_lin, n.k_lin)
     # the noisy runs' final gains judged on the noise-free problem give their recorded costs
-    plant = task("cartpole-analytic").build()
+    plant = task("cartpole").build()
     A, B = linearize(plant)
     from hybridpg_mj.verdict import plant_local_model
 
@@ -176,7 +176,7 @@ def test_a_wrong_model_is_the_one_k_lin_and_the_model_informed_methods_get(monke
     monkeypatch.setattr(benchmark, "batched_runs", capture)
     res = benchmark.run_benchmark(_config("spread+wrong", methods=[{"name": "zo-natural"}],
                                           seeds=[0], runs=1, budget=4800))
-    card = task("cartpole-analytic")
+    card = task("cartpole")
     A, B = linearize(card.build(model_error=card.wrong))  # the card's wrong model, here
     k_wrong = lqr(A, B, np.eye(4), np.eye(1)).K
     t = res.tasks[0]

@@ -20,8 +20,10 @@ from hybridpg_mj.plants import task
 from hybridpg_mj.search import Problem
 from hybridpg_mj.verdict import plant_local_model
 
-PROTOCOL = ["cma-es", "nelder-mead", "nelder-mead-adaptive", "powell", "random-search",
-            "ngopt", "tbpsa"]
+PROTOCOL = [n for n in methods.BUILT_IN if methods.load(n).solve is not None
+            and methods.load(n).batched is None and not methods.load(n).uses_env
+            and methods.load(n).available()]
+"""Every built-in method that runs through the oracle's costs (not its environment)."""
 
 
 def test_registry_lists_every_built_in_method():
@@ -292,3 +294,23 @@ def test_each_bad_plug_in_fails_only_its_own_runs(plugin, tmp_path):
     for name in names:
         if name not in ("shrink", "reset", "pool"):
             assert f"| {name} |" in md.split("## Failed runs")[1], name
+
+
+@pytest.mark.parametrize("name", ["sb3-ars", "sb3-ppo"])
+def test_sb3_learners_start_at_the_gain_and_spend_their_budget(name):
+    """The linear policy starts at -K0 (the first report is K_lin's cost) and every step the
+    learner takes through the environment is charged (extra sb3)."""
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("sb3_contrib")
+    from hybridpg_mj.config import from_dict
+    from hybridpg_mj.experiments import benchmark
+
+    cfg = from_dict(benchmark.BenchmarkConfig, {
+        "tasks": ["cartpole"], "methods": [{"name": name}], "seeds": [0], "runs": 1,
+        "starts": ["k_lin"], "budget": 3000})
+    res = benchmark.run_benchmark(cfg)
+    t = res.tasks[0]
+    r = t.runs[0]
+    assert r.error[0] is None or r.error[0] == "", r.error[0]
+    assert r.cost[0][0] == t.c_lin  # the start, judged
+    assert 0 < r.used[0] <= 3000 and r.K_final[0].shape == (1, 4)

@@ -61,6 +61,7 @@ def test_config_json_names_the_model_relative_to_itself_and_pins_it(capsys, tmp_
                  str(again)]) == 0
     assert (again / "summary.json").read_bytes() == (out / "summary.json").read_bytes()
     # a changed model is refused, one line, nothing written
+    assert "leaves 0.000" in capsys.readouterr().err  # the default x0 ranks nothing: said so
     path.write_text(path.read_text().replace("<mujoco", "<!-- edited -->\n<mujoco", 1))
     code = main(["pendulum", "--config", str(out / "config.json"), "--quiet", "--out",
                  str(tmp_path / "third")])

@@ -67,7 +67,6 @@ def sb3_ars(oracle: Oracle, K0: np.ndarray, s: ARSSettings, rng: np.random.Gener
             callback: Callable[[np.ndarray], None]) -> np.ndarray:
     import torch
     from sb3_contrib import ARS
-    from stable_baselines3.common.callbacks import BaseCallback
 
     torch.manual_seed(int(rng.integers(2**31)))
     env = finite_box(oracle.env())
@@ -80,21 +79,7 @@ def sb3_ars(oracle: Oracle, K0: np.ndarray, s: ARSSettings, rng: np.random.Gener
     # ARS perturbs its own copy of the parameters, taken when it was built
     model.weights = torch.nn.utils.parameters_to_vector(model.policy.parameters()).detach()
 
-    def gain() -> np.ndarray:
-        return -layer.weight.detach().cpu().numpy().astype(float).reshape(oracle.p, oracle.n)
-
-    class Report(BaseCallback):
-        def _on_step(self) -> bool:
-            return True
-
-        def _on_rollout_end(self) -> None:
-            callback(gain())
-
-    try:
-        model.learn(total_timesteps=oracle.budget, callback=Report())
-    except BudgetExhausted:
-        pass
-    return gain()
+    return learn(model, layer, oracle, callback)
 
 
 @dataclass(frozen=True)
@@ -128,7 +113,6 @@ def sb3_ppo(oracle: Oracle, K0: np.ndarray, s: PPOSettings, rng: np.random.Gener
             callback: Callable[[np.ndarray], None]) -> np.ndarray:
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
 
     torch.manual_seed(int(rng.integers(2**31)))
     env = finite_box(oracle.env())
@@ -142,6 +126,14 @@ def sb3_ppo(oracle: Oracle, K0: np.ndarray, s: PPOSettings, rng: np.random.Gener
         layer.weight.copy_(torch.as_tensor(-np.asarray(K0), dtype=layer.weight.dtype))
         layer.bias.zero_()
     layer.bias.requires_grad_(False)  # u = W x: a gain, no offset
+
+    return learn(model, layer, oracle, callback)
+
+
+def learn(model, layer, oracle: Oracle, callback: Callable[[np.ndarray], None]) -> np.ndarray:
+    """Run ``model.learn`` on the run's budget, reporting the gain ``K = −W`` of the linear
+    ``layer`` at the end of every rollout; the gain when the budget ran out."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
     def gain() -> np.ndarray:
         return -layer.weight.detach().cpu().numpy().astype(float).reshape(oracle.p, oracle.n)
