@@ -432,6 +432,8 @@ def test_the_sweep_leaderboard_keeps_each_condition_apart(board):
     assert paper.startswith("## Condition `paper`")
     assert " 25 % ·" not in paper and paper.count(" 100 % ·") + paper.count(" 0 % ·") >= 8
     assert spread.count(" 25 % ·") == 8
+    # pooled over the two tasks: counts of runs, here 2 per method and start
+    assert "| zo-natural | k_lin | " in spread and spread.count(" | 0/2 |") >= 4
 
 
 @pytest.mark.ray

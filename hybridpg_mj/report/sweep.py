@@ -258,12 +258,35 @@ def leaderboard(summary: dict) -> str:
                      f"{100 * v['available_improvement']:.2f} % available, model "
                      f"{v['model']['kind']}" for t, v in s["tasks"].items()]
         parts += [f"## Condition `{condition}`", "; ".join(refs),
+                  "pooled over the tasks: runs stabilised · runs that reached 50 / 90 / 98 % "
+                  "of each task's available improvement (of all runs)", pooled(rows),
                   "stabilised · median samples to 98 % [95 %] · runs that reached 98 %",
                   pivot(rows),
                   "runs that reached 50 / 90 / 98 % of the available improvement · IQM of "
                   "the final progress (clipped to [−1, 1]) [95 %, stratified bootstrap]",
                   pivot(rows, reach_cell)]
     return "\n\n".join(parts)
+
+
+def pooled(rows: list[dict]) -> str:
+    """Leaderboard rows summed over their tasks, a row per method and start: how many runs
+    stabilised and reached each target (counts, so tasks of different sizes add up)."""
+    from hybridpg_mj.report.benchmark import md_cell
+
+    keys = list(dict.fromkeys((r["method"], r["start"]) for r in rows))
+    lines = ["| method | start | stabilised | reached 50 % | reached 90 % | reached 98 % |",
+             "|---|---|---|---|---|---|"]
+    for method, start in keys:
+        mine = [r for r in rows if (r["method"], r["start"]) == (method, start)]
+        runs = sum(r["runs"] for r in mine)
+
+        def total(key: str, mine=mine) -> int:
+            return sum(round(r[key] * r["runs"]) for r in mine)
+
+        cells = [f"{total(k)}/{runs}" for k in ("stabilised_rate", "reached_50pct_rate",
+                                                 "reached_90pct_rate", "reached_98pct_rate")]
+        lines.append(f"| {md_cell(method)} | {md_cell(start)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------------- figures per grid axis
