@@ -260,7 +260,7 @@ def test_each_bad_plug_in_fails_only_its_own_runs(plugin, tmp_path):
                    "--runs", "1", "--set", "starts=[\"k_lin\"]",
                    "--set", "tasks=[\"cartpole-analytic\"]", "--set", "budget=6000",
                    "--set", "methods=" + json.dumps([{"name": n} for n in names]),
-                   "--set", "init_batch=512", "--set", "time_limit_s=5",
+                   "--set", "init_batch=512", "--set", "time_limit_s=2",
                    "--set", "memory_limit_gib=2"], plugin)
     assert p.returncode == 3, p.stderr
     assert p.stderr.count("\n") == 1 and "run(s) failed" in p.stderr
@@ -281,7 +281,7 @@ def test_each_bad_plug_in_fails_only_its_own_runs(plugin, tmp_path):
     assert all("shape (3, 3)" in e for e in reasons("wrong"))
     assert all("beyond its budget of 6000" in e for e in reasons("greedy"))
     assert all("simulator of its own (mujoco)" in e for e in reasons("own-simulator"))
-    assert all("time limit of 5 s" in e for e in reasons("sleeper"))
+    assert all("time limit of 2 s" in e for e in reasons("sleeper"))
     assert all("worker process died (exit status 0)" in e for e in reasons("exits"))
     assert all("MemoryError" in e or "died" in e for e in reasons("hog"))
     assert all("a_module_that_does_not_exist" in e for e in reasons("no-import"))

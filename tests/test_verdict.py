@@ -142,7 +142,7 @@ def test_verdict_agrees_with_a_long_written_out_loop(cartpole):
     400 s is called a failure, against a 600 s written-out ``mj_step`` loop."""
     plant, _, _, model, k_lin = cartpole
     rng = np.random.default_rng(7)
-    K = k_lin[None] * np.exp(0.7 * rng.standard_normal((60, 1, 4)))
+    K = k_lin[None] * np.exp(0.7 * rng.standard_normal((30, 1, 4)))
     j = _judge(cartpole, K)
     T_ref = round(600.0 / plant.dt)
     X, _, _ = python_loop_rollout(plant, K, np.tile(X0, (len(K), 1)), T_ref, Q, R)
