@@ -52,6 +52,7 @@ def test_fig3_runner_quick_with_theory_and_recording(tmp_path):
     assert (out / "fig3a_improvement_vs_ell.png").exists()
 
 
+@pytest.mark.slow  # a table over every card; each card is built and linearised by test_task_plants
 def test_plants_table_runner_quick(tmp_path):
     proc = _run("plants_table.py", "--quick", "--plants", "cartpole-analytic", "--out", "plants",
                 cwd=tmp_path)

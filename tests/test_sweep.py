@@ -163,7 +163,7 @@ def _run_in_subprocess(path: Path, out: Path, *extra: str) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-@pytest.mark.parametrize("workers", ["1", "2"])
+@pytest.mark.parametrize("workers", [pytest.param("1", marks=pytest.mark.slow), "2"])
 def test_sigkill_then_resume_gives_the_uninterrupted_summary(tiny, tmp_path, workers):
     out = tmp_path / "killed"
     proc = _run_in_subprocess(tiny, out, "--workers", workers)
@@ -479,6 +479,7 @@ grid = { "search.J" = [2] }
 """
 
 
+@pytest.mark.slow  # a runner over the maps that test_a_leaderboard_sweep_plans_and_plots draws
 def test_sensitivity_runner_draws_the_maps(tmp_path):
     path = _file(tmp_path, MAPS)
     root = Path(__file__).resolve().parents[1]
