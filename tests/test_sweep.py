@@ -490,3 +490,18 @@ def test_sensitivity_runner_draws_the_maps(tmp_path):
     names = sorted(Path(line).name for line in proc.stdout.split())
     assert names == ["synthetic_J_T.png", "synthetic_two_point_eta_r.png"]
     assert all((tmp_path / "s" / "figures" / n).stat().st_size > 0 for n in names)
+
+
+def test_plot_partial_prints_the_finished_units_and_writes_nothing(board, tmp_path, capsys):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(board.parent / "ref", copy)
+    first = sorted((copy / "units").iterdir())[0]
+    first.unlink()  # as if that unit had not finished yet
+    before = sorted(p.relative_to(copy) for p in copy.rglob("*"))
+    assert main(["plot", str(copy), "--partial"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("1 of 2 units finished (") and "## Condition `paper`" in out
+    assert sorted(p.relative_to(copy) for p in copy.rglob("*")) == before
+    assert main(["plot", str(tmp_path), "--partial"]) == 2

@@ -15,6 +15,9 @@ def register(sub, name: str, help: str) -> None:
                         "(a sweep: one figure per grid axis in DIR/figures/)")
     p.add_argument("--traces", action="store_true",
                    help="pendulum: draw every run's learning curve too")
+    p.add_argument("--partial", action="store_true",
+                   help="a sweep, finished or not (also while it runs): print the leaderboard "
+                        "of its finished units; writes nothing")
     p.set_defaults(func=cmd_plot)
 
 
@@ -27,6 +30,13 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from hybridpg_mj.files.outdir import add_to_marker, updating
 
     d = Path(args.dir)
+    if args.partial:
+        if not _is_sweep(d):
+            raise InputError(f"{d}: --partial reads a sweep directory (with manifest.json)")
+        from hybridpg_mj.report import sweep
+
+        print(sweep.partial_leaderboard(d))
+        return 0
     if _is_sweep(d):
         from hybridpg_mj.report import sweep
 

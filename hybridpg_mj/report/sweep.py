@@ -352,6 +352,30 @@ def redraw(sweep_dir: Path, traces: bool = False) -> list[Path]:
     return paths
 
 
+def partial_leaderboard(sweep_dir: Path) -> str:
+    """The leaderboard (:func:`leaderboard`) of the benchmark units a sweep has finished so
+    far, read without its lock (each unit file is written aside and renamed in whole), with
+    a first line saying how many of its units that is."""
+    from hybridpg_mj.files.sweepdir import MANIFEST, UNITS
+
+    sweep_dir = Path(sweep_dir)
+    manifest = read_own_json(sweep_dir / MANIFEST)
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("plan"), list):
+        raise InputError(f"{sweep_dir}: {MANIFEST} is not a sweep's manifest")
+    points = []
+    for entry in manifest["plan"]:
+        unit = entry.get("unit") if isinstance(entry, dict) else None
+        if not isinstance(unit, str) or not re.fullmatch(r"[A-Za-z0-9_-]+", unit):
+            raise InputError(f"{sweep_dir}: {MANIFEST} names a unit {unit!r}"[:200])
+        path = sweep_dir / UNITS / f"{unit}.json"
+        rec = read_own_json(path) if path.is_file() and not path.is_symlink() else None
+        if isinstance(rec, dict) and isinstance(rec.get("summary"), dict):
+            points.append({"kind": rec.get("kind"), "summary": rec["summary"]})
+    head = (f"{len(points)} of {len(manifest['plan'])} units finished "
+            f"({manifest.get('status', '?')} sweep {manifest.get('sweep_file', '?')})")
+    return head + "\n\n" + (leaderboard({"points": points}) or "(no benchmark unit yet)")
+
+
 def _summary(sweep_dir: Path) -> dict:
     """The sweep's ``summary.json`` (a file the tool wrote, read with a size cap)."""
     summary = read_own_json(Path(sweep_dir) / "summary.json")
