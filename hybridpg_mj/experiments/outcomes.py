@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridpg_mj.experiments.common import improvement
+from hybridpg_mj.experiments.common import improvement, quantile
 from hybridpg_mj.verdict import OUTCOMES, FixedWindows
 
 TOLERANCES = (1e-1, 1e-2, 1e-3, 1e-6)
@@ -23,10 +23,7 @@ def outcome_counts(outcomes: np.ndarray) -> dict[str, int]:
 
 def median(values: np.ndarray) -> float:
     """Median without interpolation (a value of some run; ``±inf`` allowed)."""
-    values = np.asarray(values, dtype=float)
-    if values.size == 0:
-        return float("nan")
-    return float(np.quantile(values, 0.5, method="inverted_cdf"))
+    return quantile(values, 0.5)
 
 
 def fixed_window_sensitivity(fw: FixedWindows, c_lin: np.ndarray, select: np.ndarray,

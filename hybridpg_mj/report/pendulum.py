@@ -17,6 +17,7 @@ from hybridpg_mj.report.runs import (
     config_file_document,
     identity,
     iteration_table,
+    percent,
     write_run_files,
 )
 
@@ -68,10 +69,6 @@ def redraw(dir_path: Path, traces: bool = False) -> list[Path]:
     return out
 
 
-def _pct(x) -> str:
-    return "   -inf" if x is None or not np.isfinite(x) else f"{100 * x:6.2f}%"
-
-
 def table(summary: dict, out: Path) -> str:
     """The short table printed at the end of ``hybridpg pendulum``."""
     avail = summary["available_improvement"]
@@ -92,9 +89,9 @@ def table(summary: dict, out: Path) -> str:
         counts = ", ".join(f"{k} {v}" for k, v in m["outcomes"].items() if v)
         lines.append(
             f"{method:<11} {m['stabilised_rate']:>10.0%} {m['certified_rate']:>9.0%} "
-            f"{_pct(m['improvement_median']):>10} "
-            f"[{_pct(m['improvement_p10'])}, {_pct(m['improvement_p90'])}] "
-            f"{_pct(of_avail):>12} {s98:>15}  {counts}"
+            f"{percent(m['improvement_median']):>10} "
+            f"[{percent(m['improvement_p10'])}, {percent(m['improvement_p90'])}] "
+            f"{percent(of_avail):>12} {s98:>15}  {counts}"
         )
     lines += [f"results: {out}/", f"figures: {out}/fig4a_learning_curves.png, "
               f"{out}/fig4b_improvement_hist.png (and .pdf)"]

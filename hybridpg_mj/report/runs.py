@@ -100,6 +100,11 @@ def iterations_schema(kind: str, p: int, n: int) -> pa.Schema:
                     field("frozen", pa.bool_())])
 
 
+def percent(x) -> str:
+    """A fraction as the tables print it, ``  4.32%``; ``   -inf`` for a failed run's."""
+    return "   -inf" if x is None or not np.isfinite(x) else f"{100 * x:6.2f}%"
+
+
 def _check(kind: str) -> None:
     if kind not in KINDS:
         raise ValueError(f"no result tables for {kind!r} (known: {', '.join(KINDS)})")

@@ -15,7 +15,7 @@ from hybridpg_mj.experiments import synthetic as syn
 from hybridpg_mj.experiments.common import METHODS
 from hybridpg_mj.files.fs import own_json
 from hybridpg_mj.jsonio import dumps
-from hybridpg_mj.report.runs import identity, iteration_table, write_run_files
+from hybridpg_mj.report.runs import identity, iteration_table, percent, write_run_files
 
 
 def write_figures(s: dict, dir_path: Path, formats: tuple[str, ...] = ("png", "pdf")
@@ -127,9 +127,6 @@ def table(s: dict, out: Path) -> str:
 def summary_table(s: dict) -> str:
     """A short text table of a summary (what the CLI prints)."""
 
-    def pct(x) -> str:
-        return "   -inf" if x is None or not np.isfinite(x) else f"{100 * x:6.2f}%"
-
     def num(x) -> str:
         return "    inf" if x is None or not np.isfinite(x) else f"{x:7.0f}"
 
@@ -140,10 +137,11 @@ def summary_table(s: dict) -> str:
              f"{'':>7} {'':>7} | " + " | ".join(
                  f"{'impr med [p25, p75]':>26} {'stab':>4} {'samp':>7}" for _ in METHODS)]
     for k, ell in enumerate(s["ells"]):
-        row = f"{ell:7.4f} {pct(s['systems'][k]['available_improvement_median'])} | "
+        row = f"{ell:7.4f} {percent(s['systems'][k]['available_improvement_median'])} | "
         row += " | ".join(
-            f"{pct(r['improvement_median'])} [{pct(r['improvement_p25'])}, "
-            f"{pct(r['improvement_p75'])}] {r['stabilised_rate']:4.0%} {num(r['samples_median'])}"
+            f"{percent(r['improvement_median'])} [{percent(r['improvement_p25'])}, "
+            f"{percent(r['improvement_p75'])}] {r['stabilised_rate']:4.0%} "
+            f"{num(r['samples_median'])}"
             for r in (s["methods"][m][k] for m in METHODS))
         lines.append(row)
     return "\n".join(lines)
