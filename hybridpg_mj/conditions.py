@@ -137,6 +137,10 @@ class NoiseConfig:
     def any(self) -> bool:
         return self.sensor > 0 or self.process > 0
 
+    def on_card(self, scale: float) -> tuple[float, float]:
+        """``(sensor, process)`` on a task card whose ``noise_scale`` is ``scale``."""
+        return self.sensor * scale, self.process * scale
+
 
 @dataclass(frozen=True)
 class ConditionConfig:

@@ -189,3 +189,22 @@ def test_vector_env_under_a_condition_equals_sync_vector_env(condition):
         os_, rs, ts, trs, _ = sync.step(act)
         for a, s in ((ov, os_), (rv, rs), (tv, ts), (trv, trs)):
             np.testing.assert_array_equal(a, s)
+
+
+def test_the_double_cartpoles_noise_leaves_k_lin_bounded():
+    """Under spread+noisy each card's noise is the condition's times its noise_scale; on the
+    double cart-pole (0.1: 0.005 N·m of process noise) K_lin's noisy episodes stay bounded."""
+    from hybridpg_mj.plants import task
+
+    card = task("double-cartpole")
+    assert card.noise_scale == 0.1
+    T = 300
+    vec = envs.TaskVectorEnv(8, "double-cartpole", horizon=T, condition="spread+noisy")
+    sp = vec.spec_
+    assert (sp.sensor, sp.process) == pytest.approx((0.001, 0.005))
+    A, B = linearize(sp.plant)
+    K = lqr(A, B, sp.Q, sp.R).K
+    obs, _ = vec.reset(seed=3)
+    for _ in range(T - 1):
+        obs, _, term, trunc, _ = vec.step(-(K[None] * obs[:, None, :]).sum(axis=-1))
+        assert not term.any()

@@ -115,6 +115,12 @@ class TaskCard:
     (:mod:`hybridpg_mj.conditions`); ``None``: a quarter of ``max(|x0|, 0.1)``."""
     wrong: ModelError = ModelError(pole_mass=1.25, pole_length=0.85)
     """The card's wrong model (the ``wrong`` condition): factors on the MJCF's parameters."""
+    noise_scale: float = 1.0
+    """The card's factor on a condition's noise levels (sensor and process): a light plant
+    takes less.  At the cart-poles' 0.05 N·m the double cart-pole's ``K_lin`` rollouts in
+    the engine diverge within 1.5 s (at 0.005 none do); its Gymnasium environment under the
+    same noise ends 1 of 8 episodes: the engine and the environment disagree there, cause
+    not yet found (README, limitations)."""
     action_limit: float | None = None
     """A physical force limit (N) for the Gymnasium environment's action box of a plant
     whose actuator does not saturate (the rollout engine does not clip at it; ``None``:
@@ -253,7 +259,7 @@ TASKS: dict[str, TaskCard] = {
         MjcfSource(lambda: model_path("double_cartpole.xml"),
                    "hybridpg_mj/models/double_cartpole.xml", frame_skip=5),
         x0=(0.2, 0.1, 0.1, 0.0, 0.0, 0.0), box_relative=2.0,
-        spread=(0.1, 0.05, 0.05, 0.05, 0.05, 0.05), action_limit=20.0,
+        spread=(0.1, 0.05, 0.05, 0.05, 0.05, 0.05), action_limit=20.0, noise_scale=0.1,
         notes="n = 6; parameters in the MJCF; Euler at 0.01 s, frame_skip 5 (tau = 0.05 s); "
               "a box of ±(0.1, 0.05, ...) around x0 leaves 3.0 % to gain"),
 }
