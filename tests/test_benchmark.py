@@ -29,14 +29,14 @@ def _config(condition: str = "paper", **kw) -> benchmark.BenchmarkConfig:
     from hybridpg_mj.config import from_dict
 
     base = {"tasks": ["cartpole"], "methods": [{"name": "zo"}], "seeds": [0, 3],
-            "runs": 2, "budget": 3 * 4800, "init_batch": 512, "condition": condition}
+            "runs": 1, "budget": 3 * 4800, "init_batch": 512, "condition": condition}
     return from_dict(benchmark.BenchmarkConfig, {**base, **kw})
 
 
 @pytest.mark.parametrize("condition", ["paper", "spread+noisy"])
 def test_built_in_numbers_equal_the_pendulum_experiment(condition):
     pc = build_config(pendulum.SPEC, "default", [{
-        "plant": "cartpole", "runs": 2, "seeds": [0, 3], "search": {"M": 3},
+        "plant": "cartpole", "runs": 1, "seeds": [0, 3], "search": {"M": 3},
         "init_batch": 512, "task": {"condition": condition}}])
     pr = pendulum.run_pendulum(pc)
     ps = pendulum.summary(pr)

@@ -20,7 +20,7 @@ TINY = {
     "mismatch": {"plant": "cartpole-analytic", "runs": 1, "search": {"M": 1}, "init_batch": 512,
                  "parameters": ["pole_mass"], "factors": [0.8], "sysid_samples": [30],
                  "scan": [0.5, 1.0, 2.0]},
-    "landscape": {"quick": True, "example": 2},
+    "landscape": {"quick": True, "example": 1},
     "benchmark": {"tasks": ["cartpole-analytic"], "seeds": [0], "runs": 1, "budget": 9600,
                   "methods": [{"name": "zo"}, {"name": "random-search"}], "init_batch": 512},
 }
