@@ -137,9 +137,9 @@ class NoiseConfig:
     def any(self) -> bool:
         return self.sensor > 0 or self.process > 0
 
-    def on_card(self, scale: float) -> tuple[float, float]:
-        """``(sensor, process)`` on a task card whose ``noise_scale`` is ``scale``."""
-        return self.sensor * scale, self.process * scale
+    def scaled(self, scale: float) -> NoiseConfig:
+        """The noise on a task card whose ``noise_scale`` is ``scale``."""
+        return NoiseConfig(sensor=self.sensor * scale, process=self.process * scale)
 
 
 @dataclass(frozen=True)

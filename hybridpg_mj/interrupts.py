@@ -105,3 +105,15 @@ def import_whole(name: str):
 
     with deferred():
         return importlib.import_module(name)
+
+
+def exit_description(exitcode: int | None) -> str:
+    """A child process's end in words: "exit status 3", "killed by SIGKILL"."""
+    if exitcode is None:
+        return "no exit status"
+    if exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit status {exitcode}"

@@ -33,6 +33,17 @@ import pytest  # noqa: E402
 from hybridpg_mj.plants import make_plant  # noqa: E402
 
 
+def buildable(card: str) -> bool:
+    """Whether task card ``card`` builds here (an extra such as dm_control may be absent)."""
+    from hybridpg_mj.plants import TASKS
+
+    try:
+        TASKS[card].build()
+    except Exception:
+        return False
+    return True
+
+
 @pytest.fixture(scope="session")
 def cartpole():
     return make_plant("cartpole")

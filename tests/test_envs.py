@@ -11,17 +11,9 @@ import hybridpg_mj.envs as envs
 from hybridpg_mj.control import linearize, lqr
 from hybridpg_mj.plants import TASKS
 from hybridpg_mj.rollout import ClosedLoop
+from tests.conftest import buildable
 
-
-def _buildable(card: str) -> bool:
-    try:
-        TASKS[card].build()
-    except Exception:  # an extra that is not installed (dm_control)
-        return False
-    return True
-
-
-CARDS = [c for c in TASKS if _buildable(c)]
+CARDS = [c for c in TASKS if buildable(c)]
 
 
 def test_every_card_has_an_id():

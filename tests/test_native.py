@@ -8,20 +8,12 @@ import numpy as np
 import pytest
 
 from hybridpg_mj.control import linearize, lqr
-from hybridpg_mj.plants import TASKS, make_plant, native
+from hybridpg_mj.plants import make_plant, native
 from hybridpg_mj.rollout import ClosedLoop
-
-
-def _buildable(card: str) -> bool:
-    try:
-        TASKS[card].build()
-    except Exception:  # an extra that is not installed (dm_control)
-        return False
-    return True
-
+from tests.conftest import buildable
 
 CARDS = [c for c in ("cartpole", "double-cartpole", "gym-inverted-pendulum", "dmc-cartpole")
-         if _buildable(c)]
+         if buildable(c)]
 
 
 def _case(card: str, b: int = 60):

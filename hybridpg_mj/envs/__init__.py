@@ -113,11 +113,11 @@ class TaskSpec:
             initial = initial_of(cond, x0, np.asarray(c.default_spread(x0)))
         except Exception as err:  # an InputError naming the spread
             raise ValueError(str(err)) from None
-        sensor, process = cond.noise.on_card(c.noise_scale)
+        noise = cond.noise.scaled(c.noise_scale)
         return cls(card=card, plant=plant, x0=x0,
                    Q=np.diag(c.q or (1.0,) * plant.n), R=np.diag(c.r or (1.0,) * plant.p),
                    T=int(T), bound=VerdictConfig().bound, initial=initial,
-                   sensor=sensor, process=process,
+                   sensor=noise.sensor, process=noise.process,
                    action_limit=c.action_limit)
 
     def action_box(self) -> tuple[np.ndarray, np.ndarray]:

@@ -336,11 +336,11 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable | None = None
                           for _ in range(config.runs)])
         index = np.array([j for _ in config.starts for _ in config.seeds
                           for j in range(config.runs)])
-        sensor, process = config.condition.noise.on_card(task_card(task).noise_scale)
+        noise = config.condition.noise.scaled(task_card(task).noise_scale)
         problem = Problem.shared(
             plant, tk.Q, tk.R, cond.states, len(labels), model, threads=tc.threads,
             verdict=tc.verdict, linear_model=(cond.A[None], cond.B[None]),
-            initial=cond.initial, sensor=sensor, process=process,
+            initial=cond.initial, sensor=noise.sensor, process=noise.process,
             streams=None if config.condition.is_paper else streams(labels, seeds, index))
 
         def exact(K: np.ndarray, problem=problem) -> np.ndarray:
@@ -642,9 +642,8 @@ def summary(res: BenchmarkResult) -> dict:
                            "k_lin": t.k_lin, "k_star": t.k_star,
                            "k_star_start": t.k_star_start, "budget": t.budget, "T": t.T,
                            "evaluation_states": t.states, "model": t.model,
-                           "noise": dict(zip(("sensor", "process"), res.config.condition.noise
-                                             .on_card(task_card(t.task).noise_scale),
-                                             strict=True)),
+                           "noise": to_dict(res.config.condition.noise.scaled(
+                               task_card(t.task).noise_scale)),
                            "settings": t.settings}
                   for t in res.tasks},
         "methods": [m.title for m in res.config.methods],

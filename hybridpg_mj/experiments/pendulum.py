@@ -250,11 +250,11 @@ def run_pendulum(
     runs, seeds = config.runs, config.root_seeds
     block = runs * len(seeds)  # runs per method, seed-major within a method
     model = plant_local_model(plant, A_true, B_true, safety=config.verdict.safety)
-    sensor, process = condition.noise.on_card(plant_card(config).noise_scale)
+    noise = condition.noise.scaled(plant_card(config).noise_scale)
     problem = Problem.shared(
         plant, Q, R, cond.states, 2 * block, model, threads=config.threads,
         verdict=config.verdict, linear_model=(A[None], B[None]), initial=cond.initial,
-        sensor=sensor, process=process,
+        sensor=noise.sensor, process=noise.process,
         streams=None if condition.is_paper else run_streams(seeds, runs))
 
     def exact(K: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ import time
 from collections.abc import Iterator
 
 from hybridpg_mj.errors import InputError
+from hybridpg_mj.interrupts import exit_description
 from hybridpg_mj.jobs.units import Unit, execute_unit, failed_record
 
 RAY_HINT = "--backend ray needs Ray, an optional extra: pip install 'hybridpg_mj[ray]'"
@@ -89,19 +90,6 @@ def _serve(conn) -> None:
 def died(unit: Unit, how: str) -> dict:
     """The record of a unit whose worker died: failed, with the reason."""
     return failed_record(f"its worker process died ({how}) while it ran")
-
-
-def _how(exitcode: int | None) -> str:
-    if exitcode is None:
-        return "no exit status"
-    if exitcode < 0:
-        import signal
-
-        try:
-            return f"killed by {signal.Signals(-exitcode).name}"
-        except ValueError:
-            return f"killed by signal {-exitcode}"
-    return f"exit status {exitcode}"
 
 
 class _Worker:
@@ -201,7 +189,7 @@ class LocalBackend:
                         assign(k)
                     elif not w.proc.is_alive():  # dead: its unit failed, a fresh worker goes on
                         w.kill()
-                        yield unit, died(unit, _how(w.proc.exitcode))
+                        yield unit, died(unit, exit_description(w.proc.exitcode))
                         pool[k] = _Worker(ctx) if queue else w
                         pool[k].unit = None
                         assign(k)

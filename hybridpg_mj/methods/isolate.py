@@ -34,7 +34,14 @@ from typing import Any
 
 import numpy as np
 
-from hybridpg_mj.methods.protocol import MAX_BATCH, MAX_REFUSALS, BudgetExhausted, MethodError
+from hybridpg_mj.interrupts import exit_description
+from hybridpg_mj.methods.protocol import (
+    MAX_BATCH,
+    MAX_REFUSALS,
+    BudgetExhausted,
+    MethodError,
+    checked,
+)
 
 SIMULATORS = ("mujoco", "dm_control", "gymnasium.envs.mujoco")
 """Modules whose import in a worker means the plug-in simulates outside the oracle."""
@@ -181,7 +188,7 @@ def isolated_runs(target: str, settings: Any, K0: np.ndarray, rngs, p: int, n: i
                         _receive(w, msg, reports, p, n, budget, T, now)
                         continue
                 if not w.proc.is_alive() and not w.done:
-                    w.end(f"its worker process died ({_how(w.proc.exitcode)})")
+                    w.end(f"its worker process died ({exit_description(w.proc.exitcode)})")
                 elif w.thinking + now - w.since > limits.time_s:
                     w.end(f"it exceeded its time limit of {limits.time_s:g} s")
     finally:
@@ -198,13 +205,13 @@ def _receive(w: _Run, msg, reports, p, n, budget, T, now) -> None:
     kind, value = msg[0], msg[1]
     if kind == "report":
         try:
-            reports[w.i].append((w.used, _checked(value, p, n)))
+            reports[w.i].append((w.used, checked(value, p, n)))
         except MethodError as err:
             w.end(str(err))
         return
     if kind == "done":
         try:
-            w.final = _checked(value, p, n)
+            w.final = checked(value, p, n)
         except MethodError as err:
             w.end(str(err))
             return
@@ -251,30 +258,10 @@ def _answer(live: list[_Run], evaluate, T: int) -> None:
         try:
             w.conn.send(("costs", costs[start:start + b], w.used))
         except OSError:
-            w.end(f"its worker process died ({_how(w.proc.exitcode)})")
+            w.end(f"its worker process died ({exit_description(w.proc.exitcode)})")
         start += b
         w.request = None
         w.since = now
-
-
-def _checked(K: Any, p: int, n: int) -> np.ndarray:
-    K = np.asarray(K, dtype=float)
-    if K.shape != (p, n):
-        raise MethodError(f"reported a gain of shape {K.shape}, not ({p}, {n})")
-    if not np.all(np.isfinite(K)):
-        raise MethodError("reported a gain that is not finite")
-    return K.copy()
-
-
-def _how(exitcode: int | None) -> str:
-    if exitcode is None:
-        return "no exit status"
-    if exitcode < 0:
-        try:
-            return f"killed by {signal.Signals(-exitcode).name}"
-        except ValueError:
-            return f"killed by signal {-exitcode}"
-    return f"exit status {exitcode}"
 
 
 def is_plug_in(name: str) -> bool:

@@ -42,6 +42,16 @@ class MethodError(Exception):
     this message recorded; the other runs go on."""
 
 
+def checked(K: Any, p: int, n: int) -> np.ndarray:
+    """A reported gain as ``(p, n)`` floats, or :class:`MethodError`."""
+    K = np.asarray(K, dtype=float)
+    if K.shape != (p, n):
+        raise MethodError(f"reported a gain of shape {K.shape}, not ({p}, {n})")
+    if not np.all(np.isfinite(K)):
+        raise MethodError("reported a gain that is not finite")
+    return K.copy()
+
+
 MAX_REFUSALS = 100
 MAX_BATCH = 100_000
 """The most gains a method may ask the cost of in one call."""

@@ -17,7 +17,12 @@ import numpy as np
 
 from hybridpg_mj.methods.isolate import Limits, isolated_runs
 from hybridpg_mj.methods.lockstep import run_lockstep
-from hybridpg_mj.methods.protocol import BudgetExhausted, MethodError, MethodSpec, Oracle
+from hybridpg_mj.methods.protocol import (
+    BudgetExhausted,
+    MethodSpec,
+    Oracle,
+    checked,
+)
 from hybridpg_mj.search import Problem, SearchConfig
 
 ERROR = "error"
@@ -132,16 +137,6 @@ def protocol_runs(spec: MethodSpec, problem: Problem, K0: np.ndarray, budget: in
                             [job(i) for i in range(r)], owners=True)
     errors = [_message(err) for _, err in done]
     return judge_reports(spec.name, problem, reports, served, errors, budget)
-
-
-def checked(K: Any, p: int, n: int) -> np.ndarray:
-    """A reported gain as ``(p, n)`` floats, or :class:`MethodError`."""
-    K = np.asarray(K, dtype=float)
-    if K.shape != (p, n):
-        raise MethodError(f"reported a gain of shape {K.shape}, not ({p}, {n})")
-    if not np.all(np.isfinite(K)):
-        raise MethodError("reported a gain that is not finite")
-    return K.copy()
 
 
 def _message(err: BaseException | None) -> str:
