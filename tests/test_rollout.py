@@ -1,5 +1,6 @@
 """The batched engine: exact agreement with a per-system loop, divergence, determinism."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -103,3 +104,62 @@ def test_memory_without_trajectories_is_O_batch():
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     assert peak < 20e6
+
+
+def _plain_noisy_loop(plant, K, x0, S, P, bound):
+    """My own ``mj_step`` loop (frame_skip steps per control step): the controller sees
+    ``x + S[t]``, ``qfrc_applied = P[t]``; u is summed column by column as the engine does.
+    Returns ``(X (T+1, n), steps until |x| left the bound or T)``."""
+    m, d = plant.model, mujoco.MjData(plant.model)
+    d.qpos[plant.qpos_ids] = x0[: plant.nq] + plant.qpos_eq[plant.qpos_ids]
+    d.qvel[plant.qvel_ids] = x0[plant.nq :]
+    x, X = x0.copy(), [x0.copy()]
+    for t in range(len(P)):
+        seen = x + S[t]
+        u = K[:, 0] * seen[0]
+        for j in range(1, plant.n):
+            u = u + K[:, j] * seen[j]
+        d.ctrl[plant.ctrl_ids] = -u + plant.ctrl_eq[plant.ctrl_ids]
+        d.qfrc_applied[plant.qvel_ids] = P[t]
+        for _ in range(plant.frame_skip):
+            mujoco.mj_step(m, d)
+        x = np.concatenate([d.qpos[plant.qpos_ids] - plant.qpos_eq[plant.qpos_ids],
+                            d.qvel[plant.qvel_ids]])
+        X.append(x.copy())
+        if not np.abs(x).max() <= bound:
+            return np.array(X), t + 1
+    return np.array(X), len(P)
+
+
+@pytest.mark.parametrize("process", [0.005, 0.05])
+def test_noisy_rollouts_equal_a_plain_loop_on_a_frame_skip_card(process):
+    """Sensor and process noise on the double cart-pole (frame_skip 5) equal my own loop.
+    At its card's level (0.1 × the noisy condition's 0.05 N·m) K_lin stays up for 200 steps;
+    at the condition's unscaled level both loops see the same fall at the same step."""
+    from hybridpg_mj.plants import task
+    from hybridpg_mj.rollout import ClosedLoop
+
+    card = task("double-cartpole")
+    plant = card.build()
+    Qd, Rd = np.diag(card.q or [1.0] * plant.n), np.diag(card.r or [1.0] * plant.p)
+    K = lqr(*linearize(plant), Qd, Rd).K
+    assert plant.frame_skip == 5
+    rng = np.random.default_rng(4)
+    T, b, n = 200, 3, plant.n
+    x0 = np.asarray(card.x0) + 0.05 * rng.standard_normal((b, n))
+    S = 0.1 * process / 5 * rng.standard_normal((b, T + 1, n))
+    P = process * rng.standard_normal((b, T, n // 2))
+    loop = ClosedLoop.empty(plant, b, Qd, Rd)
+    loop.load(np.arange(b), np.repeat(K[None], b, axis=0), x0, noise=(S, P))
+    X, _ = loop.run(T, trajectories=True)
+    for i in range(b):
+        bound = 1e4 * max(1.0, np.abs(x0[i]).max())
+        own, steps = _plain_noisy_loop(plant, K, x0[i], S[i], P[i], bound)
+        if process == 0.005:
+            assert steps == T and not loop.diverged[i]
+            np.testing.assert_array_equal(X[i], own)
+        else:  # K_lin falls within 2 s; the same step up to one of rounding's growth
+            assert steps < 60 and loop.diverged[i]
+            assert abs(int(loop.t[i]) - steps) <= 1
+            np.testing.assert_allclose(X[i, : steps - 10], own[: steps - 10], rtol=1e-6,
+                                       atol=1e-6)

@@ -117,10 +117,10 @@ class TaskCard:
     """The card's wrong model (the ``wrong`` condition): factors on the MJCF's parameters."""
     noise_scale: float = 1.0
     """The card's factor on a condition's noise levels (sensor and process): a light plant
-    takes less.  At the cart-poles' 0.05 N·m the double cart-pole's ``K_lin`` rollouts in
-    the engine diverge within 1.5 s (at 0.005 none do); its Gymnasium environment under the
-    same noise ends 1 of 8 episodes: the engine and the environment disagree there, cause
-    not yet found (README, limitations)."""
+    takes less.  At the cart-poles' 0.05 N·m the double cart-pole's unclipped ``K_lin``
+    rollouts diverge within 1.5 s (a plain ``mj_step`` loop agrees, tests/test_rollout.py);
+    at 0.005 none do.  Its Gymnasium environment clips at ``action_limit`` and so lasts
+    longer under the same noise."""
     action_limit: float | None = None
     """A physical force limit (N) for the Gymnasium environment's action box of a plant
     whose actuator does not saturate (the rollout engine does not clip at it; ``None``:
