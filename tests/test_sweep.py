@@ -419,7 +419,7 @@ def test_the_sweep_leaderboard_keeps_each_condition_apart(board):
     overwritten by the other's."""
     import copy
 
-    from hybridpg_mj.report.sweep import leaderboard
+    from hybridpg_mj.report.sweep import boards
 
     summary = json.loads(_summary(board.parent / "ref"))
     other = copy.deepcopy(summary["points"])
@@ -427,7 +427,7 @@ def test_the_sweep_leaderboard_keeps_each_condition_apart(board):
         p["summary"]["condition"]["name"] = "spread"
         for r in p["summary"]["leaderboard"]:
             r["stabilised_rate"] = 0.25
-    text = leaderboard({"points": summary["points"] + other})
+    text = boards({"points": summary["points"] + other})
     paper, spread = text.split("## Condition `spread`")
     assert paper.startswith("## Condition `paper`")
     assert " 25 % ·" not in paper and paper.count(" 100 % ·") + paper.count(" 0 % ·") >= 8

@@ -11,11 +11,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from hybridpg_mj import report
 from hybridpg_mj.cli import main
 from hybridpg_mj.experiments.common import METHODS
 from hybridpg_mj.files.outdir import load_jsonl
 from hybridpg_mj.files.tables import categories
-from hybridpg_mj.report.runs import SCHEMA_VERSION, iterations_schema, run_table, runs_schema
+from hybridpg_mj.report.runs import SCHEMA_VERSION
 from hybridpg_mj.verdict import OUTCOMES
 
 pd = pytest.importorskip("pandas")
@@ -50,8 +51,9 @@ def _kind(d) -> str:
 def test_files_have_the_declared_schemas(result_dir):
     kind = _kind(result_dir)
     p, n = (1, 4) if kind == "pendulum" else (2, 2)
-    declared_runs = runs_schema(kind, p, n, 0 if kind == "pendulum" else 2)
-    declared_it = iterations_schema(kind, p, n)
+    tables = report.load(kind).TABLES
+    declared_runs = tables.runs_schema(p, n, 0 if kind == "pendulum" else 2)
+    declared_it = tables.iterations_schema(p, n)
     got_runs = pq.read_schema(result_dir / "runs.parquet")
     got_it = pq.read_schema(result_dir / "iterations.parquet")
     assert got_runs.equals(declared_runs, check_metadata=True), got_runs
@@ -200,12 +202,12 @@ def test_a_record_field_outside_the_schema_is_refused(result_dir):
     records = [{k: np.inf if v is None else v for k, v in r.items()}
                for r in load_jsonl(result_dir / "runs.jsonl")]
     ident = {"plant": "p", "preset": "default", "seed": 0}
-    kind = _kind(result_dir)
-    assert run_table(kind, records, ident).num_rows == len(records)
+    tables = report.load(_kind(result_dir)).TABLES
+    assert tables.run_table(records, ident).num_rows == len(records)
     with pytest.raises(ValueError, match="new_field"):
-        run_table(kind, [{**records[0], "new_field": 1.0}], ident)
+        tables.run_table([{**records[0], "new_field": 1.0}], ident)
     with pytest.raises(ValueError, match="outcome"):
-        run_table(kind, [{**records[0], "outcome": "wobbly"}], ident)
+        tables.run_table([{**records[0], "outcome": "wobbly"}], ident)
 
 
 def test_same_config_gives_identical_tables(pendulum_dir, tmp_path):

@@ -459,7 +459,7 @@ def start_gains(config: BenchmarkConfig, tc, problem: Problem, tk, k_lin: np.nda
         for seed in config.seeds:
             rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,)))
             K, _, _ = sample_box_gains(problem, tk.box, config.runs, rng, tc.init_batch,
-                                       tc.max_init_draws)
+                                       tc.max_init_draws, judge_all=False)
             out.append(K)
     return np.concatenate(out)
 

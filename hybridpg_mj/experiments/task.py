@@ -204,12 +204,16 @@ def resolve_task(config, plant: Plant, A: np.ndarray, B: np.ndarray
 
 
 def sample_box_gains(
-    problem: Problem, box, count: int, rng: np.random.Generator, batch: int, max_draws: int
+    problem: Problem, box, count: int, rng: np.random.Generator, batch: int, max_draws: int,
+    *, judge_all: bool = True,
 ) -> tuple[np.ndarray, int, int]:
     """``count`` gains ``(count, p, n)`` from ``box`` judged ``converged`` from the problem's x0.
 
     Candidates are drawn ``batch`` at a time; returns the first ``count`` accepted, the
-    number drawn and the number accepted (acceptance rate = accepted / drawn).
+    number drawn and the number accepted (acceptance rate = accepted / drawn).  Without
+    ``judge_all`` a batch's candidates are judged in their order only until ``count`` are
+    found: the same gains for less simulation, but the acceptance counts are then those
+    of the candidates judged.
     """
     lo, hi = np.array(box, dtype=float).T
     p, n = problem.R.shape[0], problem.Q.shape[0]
@@ -226,12 +230,15 @@ def sample_box_gains(
         # whole horizon, which would cost 100 s of simulation each)
         A, B = problem.model.A[0], problem.model.B[0]
         stable = np.abs(np.linalg.eigvals(A[None] - B[None] @ K)).max(axis=1) < 1
-        ok = np.zeros(batch, dtype=bool)
         idx = np.flatnonzero(stable)
-        if idx.size:
-            ok[idx] = problem.judge(np.zeros(idx.size, dtype=int), K[idx]).outcome == "converged"
-        found.append(K[ok])
-        accepted += int(ok.sum())
+        while idx.size:
+            take = idx if judge_all else idx[:max(4, 2 * (count - accepted))]
+            idx = idx[take.size:]
+            ok = problem.judge(np.zeros(take.size, dtype=int), K[take]).outcome == "converged"
+            found.append(K[take[ok]])
+            accepted += int(ok.sum())
+            if accepted >= count:
+                break
     return np.concatenate(found)[:count], draws, accepted
 
 

@@ -3,12 +3,36 @@
 Nothing here simulates.  Each experiment's report module has ``write(result, d) ->
 summary`` (every file of a run into an open :class:`~hybridpg_mj.files.outdir.ResultsDir`),
 ``table(summary, out) -> str`` (what the command prints) and, where the run has figures,
-``redraw(dir, traces) -> paths`` (``hybridpg plot``: from the directory's files alone).
+``redraw(dir, traces) -> paths`` (``hybridpg plot``: from the directory's files alone) and,
+where a sweep's figures show it other than by default, ``SWEEP`` (a :class:`SweepFace`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from types import ModuleType
+
+
+@dataclass(frozen=True)
+class SweepFace:
+    """How a sweep's report shows the points of one experiment (its report module's
+    ``SWEEP``; this default where it has none)."""
+
+    samples: str = "samples_to_98pct_median"
+    """The ``summary.parquet`` metric that the sensitivity maps call samples."""
+    panel: str = "improvement_median"
+    """The metric of the second panel of each grid-axis figure."""
+    over: str = ""
+    """What a point's rows pool besides the sweep's other axes (" and ℓ"), for titles."""
+    board: Callable[[list[dict]], str] | None = None
+    """``board(summaries)``: one Markdown table of all the points' summaries, printed and
+    written to ``figures/leaderboard.md`` instead of a line per point."""
+
+
+def sweep_face(name: str) -> SweepFace:
+    """The :class:`SweepFace` of experiment ``name``."""
+    return getattr(load(name), "SWEEP", None) or SweepFace()
 
 
 def load(name: str) -> ModuleType:

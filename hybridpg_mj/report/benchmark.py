@@ -38,6 +38,7 @@ from hybridpg_mj.experiments.common import versions
 from hybridpg_mj.experiments.protocol import config_document
 from hybridpg_mj.files.fs import own_file, own_json
 from hybridpg_mj.files.tables import category, conform, declare, field, rows_to_columns, write_table
+from hybridpg_mj.report import SweepFace
 from hybridpg_mj.verdict import OUTCOMES
 
 F64, I64, STR = pa.float64(), pa.int64(), pa.string()
@@ -238,6 +239,61 @@ def document(s: dict) -> str:
         "## By task (stabilised · samples to 98 % [95 %] · reached 98 %)",
         pivot(s["leaderboard"]), "## Across tasks", aggregates_markdown(s),
         "## Settings", settings_markdown(s), "## Failed runs", errors_markdown(s)])
+
+
+def sweep_board(summaries: list[dict]) -> str:
+    """A sweep's benchmark points (their summaries) as one leaderboard in Markdown, a
+    section per condition: each task's references, the counts pooled over the tasks
+    (:func:`pooled`), then two tables with a column per task — stabilised · samples to 98 %
+    · reached 98 %, and the runs that reached 50 / 90 / 98 % with the IQM of the final
+    progress (a unit of one task: that task's).  Each task's C* is its own unit's."""
+    by: dict[str, list[dict]] = {}
+    for s in summaries:
+        by.setdefault(s["condition"]["name"], []).append(s)
+    parts = []
+    for condition, sums in by.items():
+        rows, refs = [], []
+        for s in sums:
+            iqm = {(a["method"], a["start"]): a for a in s["aggregates"]} \
+                if len(s["tasks"]) == 1 else {}
+            rows += [{**r, **{k: iqm[r["method"], r["start"]][k] for k in
+                              ("iqm", "iqm_lo", "iqm_hi") if (r["method"], r["start"]) in iqm}}
+                     for r in s["leaderboard"]]
+            refs += [f"{t}: C(K_lin) = {v['c_lin']:.6g}, C* = {v['c_star']:.6g}, "
+                     f"{100 * v['available_improvement']:.2f} % available, model "
+                     f"{v['model']['kind']}" for t, v in s["tasks"].items()]
+        parts += [f"## Condition `{condition}`", "; ".join(refs),
+                  "pooled over the tasks: runs stabilised · runs that reached 50 / 90 / 98 % "
+                  "of each task's available improvement (of all runs)", pooled(rows),
+                  "stabilised · median samples to 98 % [95 %] · runs that reached 98 %",
+                  pivot(rows),
+                  "runs that reached 50 / 90 / 98 % of the available improvement · IQM of "
+                  "the final progress (clipped to [−1, 1]) [95 %, stratified bootstrap]",
+                  pivot(rows, reach_cell)]
+    return "\n\n".join(parts)
+
+
+def pooled(rows: list[dict]) -> str:
+    """Leaderboard rows summed over their tasks, a row per method and start: how many runs
+    stabilised and reached each target (counts, so tasks of different sizes add up)."""
+    keys = list(dict.fromkeys((r["method"], r["start"]) for r in rows))
+    lines = ["| method | start | stabilised | reached 50 % | reached 90 % | reached 98 % |",
+             "|---|---|---|---|---|---|"]
+    for method, start in keys:
+        mine = [r for r in rows if (r["method"], r["start"]) == (method, start)]
+        runs = sum(r["runs"] for r in mine)
+
+        def total(key: str, mine=mine) -> int:
+            return sum(round(r[key] * r["runs"]) for r in mine)
+
+        cells = [f"{total(k)}/{runs}" for k in ("stabilised_rate", "reached_50pct_rate",
+                                                 "reached_90pct_rate", "reached_98pct_rate")]
+        lines.append(f"| {md_cell(method)} | {md_cell(start)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+SWEEP = SweepFace(panel="samples_to_98pct_median", board=sweep_board)
+"""A sweep shows its benchmark points as one leaderboard, samples to 98 % on its figures."""
 
 
 def _count(v) -> str:

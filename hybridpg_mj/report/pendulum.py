@@ -12,24 +12,34 @@ import numpy as np
 
 from hybridpg_mj.experiments import pendulum as pend
 from hybridpg_mj.files.fs import own_file, own_json
+from hybridpg_mj.files.tables import field
 from hybridpg_mj.report import figures
 from hybridpg_mj.report.runs import (
+    F64,
+    I64,
+    KEY,
+    OUTCOME,
+    RunTables,
     config_file_document,
-    identity,
-    iteration_table,
     percent,
     write_run_files,
 )
+
+TABLES = RunTables(
+    matrices=lambda p, n, n_x0: {"K_initial": (p, n), "K_final": (p, n)},
+    columns=lambda flat: [field("spawn_key", KEY), *flat["K_initial"], *flat["K_final"],
+                          *OUTCOME, field("eval_samples", I64),
+                          field("samples_to_98pct", F64), field("spectral_radius_lin", F64)])
+"""``runs.parquet`` and ``iterations.parquet`` of a pendulum run (:mod:`..runs`)."""
 
 
 def write(res: pend.PendulumResult, d) -> dict:
     """Write every result file of ``res`` into an open
     :class:`~hybridpg_mj.files.outdir.ResultsDir` ``d``; return the summary."""
     summary = pend.summary(res)
-    iterations = iteration_table("pendulum", res.methods, res.search,
-                                 identity("pendulum", summary))
+    iterations = TABLES.iteration_table(res.methods, res.search, TABLES.identity(summary))
     config = config_file_document(pend.config_record(res), d.out)
-    write_run_files(d, kind="pendulum", config=config,
+    write_run_files(d, tables=TABLES, config=config,
                     provenance=pend.provenance_record(res), records=pend.run_records(res),
                     iterations=iterations, summary=summary, timing=pend.timing(res))
     redraw(d.file("."))

@@ -54,21 +54,22 @@ TITLES = {"hybrid": "hybrid (K_0 = K_lin)", "model_free": "model-free"}
 
 
 def cell_metrics(kind: str, summary: dict | None) -> dict[str, tuple[float, float]]:
-    """``{method: (stabilised rate, median samples to 98 %)}``; samples ``inf`` = never,
-    ``nan`` for a unit that failed to run."""
+    """``{method: (stabilised rate, median samples to 98 %)}`` over a point's rows (several
+    per method where the experiment has them, e.g. one per ℓ: the mean rate and the median
+    of the samples); samples ``inf`` = never, ``nan`` for a unit that failed to run."""
     if summary is None:
         return {m: (math.nan, math.nan) for m in METHODS}
+    from hybridpg_mj import experiments, report
+
+    key = report.sweep_face(kind).samples
+    rows = experiments.sweep_rows(kind, summary)
     out = {}
     for m in METHODS:
-        s = summary["methods"][m]
-        if kind == "pendulum":
-            rate, samples = s["stabilised_rate"], s["samples_to_98pct_median"]
-        else:
-            rate = float(np.mean([row["stabilised_rate"] for row in s]))
-            med = [math.inf if row["samples_median"] is None else row["samples_median"]
-                   for row in s]
-            samples = float(np.median(med))
-        out[m] = (rate, math.inf if samples is None else float(samples))
+        mine = [r for r in rows if r["method"] == m]
+        rate = float(np.mean([r["stabilised_rate"] for r in mine]))
+        samples = float(np.median([math.inf if r.get(key) is None else r[key]
+                                   for r in mine]))
+        out[m] = (rate, samples)
     return out
 
 
@@ -212,9 +213,9 @@ def _j_t_lines(groups: dict[str, list[dict]], plant: str, out_dir: Path) -> list
 
 
 def table(summary: dict) -> str:
-    """A short text table: per point, each row's stabilised rate (a leaderboard point: its
-    leaderboard, one column per task, see :func:`leaderboard`)."""
-    from hybridpg_mj import experiments
+    """A short text table: per point, each row's stabilised rate; the points of an
+    experiment with a board (the leaderboard) in one board of them, :func:`boards`."""
+    from hybridpg_mj import experiments, report
 
     lines = []
     for p in summary["points"]:
@@ -222,71 +223,37 @@ def table(summary: dict) -> str:
         if p["error"] is not None:
             lines.append(f"{p['name']:<16} {grid}  error: {p['error']}")
             continue
-        if p["kind"] == "benchmark":
+        if report.sweep_face(p["kind"]).board is not None:
             continue
         rates: dict[str, list[float]] = defaultdict(list)
         for r in experiments.sweep_rows(p["kind"], p["summary"]):
             rates[r["method"]].append(r["stabilised_rate"])
         lines.append(f"{p['name']:<16} {grid}  " + ", ".join(
             f"{m} stabilised {sum(v) / len(v):.0%}" for m, v in rates.items()))
-    board = leaderboard(summary)
+    board = boards(summary)
     return "\n".join(lines + ([board] if board else []))
 
 
-def leaderboard(summary: dict) -> str:
-    """The leaderboard points as Markdown, a section per condition (empty if the sweep has
-    no benchmark point): each task's references, then two tables with a column per task —
-    stabilised · samples to 98 % · reached 98 %, and the runs that reached 50 / 90 / 98 %
-    with the IQM of the final progress (a unit of one task: that task's).  Each task's C*
-    is its own unit's."""
-    from hybridpg_mj.report.benchmark import pivot, reach_cell
+def boards(summary: dict) -> str:
+    """The boards of the sweep's points (``SweepFace.board``: the leaderboard of its
+    benchmark points), one per experiment that has one, of the points that ran; empty if
+    none has."""
+    from hybridpg_mj import report
 
     by: dict[str, list[dict]] = {}
     for p in summary["points"]:
-        if p["kind"] == "benchmark" and p["summary"]:
-            by.setdefault(p["summary"]["condition"]["name"], []).append(p["summary"])
-    parts = []
-    for condition, sums in by.items():
-        rows, refs = [], []
-        for s in sums:
-            iqm = {(a["method"], a["start"]): a for a in s["aggregates"]} \
-                if len(s["tasks"]) == 1 else {}
-            rows += [{**r, **{k: iqm[r["method"], r["start"]][k] for k in
-                              ("iqm", "iqm_lo", "iqm_hi") if (r["method"], r["start"]) in iqm}}
-                     for r in s["leaderboard"]]
-            refs += [f"{t}: C(K_lin) = {v['c_lin']:.6g}, C* = {v['c_star']:.6g}, "
-                     f"{100 * v['available_improvement']:.2f} % available, model "
-                     f"{v['model']['kind']}" for t, v in s["tasks"].items()]
-        parts += [f"## Condition `{condition}`", "; ".join(refs),
-                  "pooled over the tasks: runs stabilised · runs that reached 50 / 90 / 98 % "
-                  "of each task's available improvement (of all runs)", pooled(rows),
-                  "stabilised · median samples to 98 % [95 %] · runs that reached 98 %",
-                  pivot(rows),
-                  "runs that reached 50 / 90 / 98 % of the available improvement · IQM of "
-                  "the final progress (clipped to [−1, 1]) [95 %, stratified bootstrap]",
-                  pivot(rows, reach_cell)]
-    return "\n\n".join(parts)
+        kind = p.get("kind")
+        if isinstance(kind, str) and p.get("summary") and kind in _kinds():
+            by.setdefault(kind, []).append(p["summary"])
+    parts = [report.sweep_face(k).board(sums) for k, sums in by.items()
+             if report.sweep_face(k).board is not None]
+    return "\n\n".join(part for part in parts if part)
 
 
-def pooled(rows: list[dict]) -> str:
-    """Leaderboard rows summed over their tasks, a row per method and start: how many runs
-    stabilised and reached each target (counts, so tasks of different sizes add up)."""
-    from hybridpg_mj.report.benchmark import md_cell
+def _kinds() -> set[str]:
+    from hybridpg_mj import experiments
 
-    keys = list(dict.fromkeys((r["method"], r["start"]) for r in rows))
-    lines = ["| method | start | stabilised | reached 50 % | reached 90 % | reached 98 % |",
-             "|---|---|---|---|---|---|"]
-    for method, start in keys:
-        mine = [r for r in rows if (r["method"], r["start"]) == (method, start)]
-        runs = sum(r["runs"] for r in mine)
-
-        def total(key: str, mine=mine) -> int:
-            return sum(round(r[key] * r["runs"]) for r in mine)
-
-        cells = [f"{total(k)}/{runs}" for k in ("stabilised_rate", "reached_50pct_rate",
-                                                 "reached_90pct_rate", "reached_98pct_rate")]
-        lines.append(f"| {md_cell(method)} | {md_cell(start)} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    return set(experiments.EXPERIMENTS.names())
 
 
 # ----------------------------------------------------------------------- figures per grid axis
@@ -340,7 +307,7 @@ def redraw(sweep_dir: Path, traces: bool = False) -> list[Path]:
                 and any(r[k] is not None for r in group)]
         plots += [(group, name, axis, [a for a in axes if a != axis],
                    f"{_slug(name)}_vs_{_slug(axis)}.png") for axis in axes]
-    board = leaderboard(_summary(sweep_dir))
+    board = boards(_summary(sweep_dir))
     names = [p[-1] for p in plots] + (["leaderboard.md"] if board else [])
     # the marker lists every figure before it is written (a later --force knows them)
     add_to_marker(sweep_dir, [out_dir.name, *(f"{out_dir.name}/{n}" for n in names)])
@@ -353,7 +320,7 @@ def redraw(sweep_dir: Path, traces: bool = False) -> list[Path]:
 
 
 def partial_leaderboard(sweep_dir: Path) -> str:
-    """The leaderboard (:func:`leaderboard`) of the benchmark units a sweep has finished so
+    """The boards (:func:`boards`: the leaderboard) of the units a sweep has finished so
     far, read without its lock (each unit file is written aside and renamed in whole), with
     a first line saying how many of its units that is."""
     from hybridpg_mj.files.sweepdir import MANIFEST, UNITS
@@ -373,7 +340,7 @@ def partial_leaderboard(sweep_dir: Path) -> str:
             points.append({"kind": rec.get("kind"), "summary": rec["summary"]})
     head = (f"{len(points)} of {len(manifest['plan'])} units finished "
             f"({manifest.get('status', '?')} sweep {manifest.get('sweep_file', '?')})")
-    return head + "\n\n" + (leaderboard({"points": points}) or "(no benchmark unit yet)")
+    return head + "\n\n" + (boards({"points": points}) or "(no benchmark unit yet)")
 
 
 def _summary(sweep_dir: Path) -> dict:
@@ -399,9 +366,12 @@ def _axis_figure(rows: list[dict], name: str, axis: str, others: list[str],
     ok = [r for r in rows if r["error"] is None and r["method"] is not None]
     values = sorted({_key(r[axis]) for r in rows if r[axis] is not None})
     xs = np.arange(len(values))
+    from hybridpg_mj import report
+
     kind = rows[0]["kind"]
-    board = kind == "benchmark"  # a second panel of samples to 98 %, not improvement
-    metric = "samples_to_98pct_median" if board else "improvement_median"
+    face = report.sweep_face(kind)
+    metric = face.panel
+    board = metric.startswith("samples")  # samples on a log axis, not improvement in %
     series = list(dict.fromkeys((r["method"], r["start"]) for r in ok))
     fig, (ax_rate, ax_imp) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     for k, (m, start) in enumerate(series):
@@ -434,7 +404,7 @@ def _axis_figure(rows: list[dict], name: str, axis: str, others: list[str],
     ax_rate.legend(fontsize=7 if len(series) > 4 else 8)
     errors = sum(1 for r in rows if r["error"] is not None)
     over = f"; mean / median over {', '.join(others)}" if others else ""
-    over += " and ℓ" if kind == "synthetic" else ""
+    over += face.over
     fig.suptitle(f"{name} ({kind}) vs {axis}{over}"
                  + (f"; {errors} failed units left out" if errors else ""), fontsize=9)
     return _save_png(fig, path)

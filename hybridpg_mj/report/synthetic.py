@@ -14,8 +14,33 @@ import numpy as np
 from hybridpg_mj.experiments import synthetic as syn
 from hybridpg_mj.experiments.common import METHODS
 from hybridpg_mj.files.fs import own_json
+from hybridpg_mj.files.tables import field
 from hybridpg_mj.jsonio import dumps
-from hybridpg_mj.report.runs import identity, iteration_table, percent, write_run_files
+from hybridpg_mj.report import SweepFace
+from hybridpg_mj.report.runs import (
+    F64,
+    I64,
+    KEY,
+    OUTCOME,
+    RunTables,
+    percent,
+    write_run_files,
+)
+
+TABLES = RunTables(
+    matrices=lambda p, n, n_x0: {"A": (n, n), "B": (n, p), "x0s": (n_x0, n), "K_lin": (p, n),
+                                 "K_initial": (p, n), "K_final": (p, n), "K_ref": (p, n)},
+    columns=lambda flat: [
+        field("system", I64), field("ell", F64), field("ell_index", I64),
+        field("repeat", I64), field("spawn_key", KEY), field("system_spawn_key", KEY),
+        *flat["A"], *flat["B"], *flat["x0s"], *flat["K_lin"], *flat["K_initial"],
+        *flat["K_final"], *flat["K_ref"], field("c_lin", F64), field("c_ref", F64),
+        *OUTCOME, field("samples_to_converge", F64), field("spectral_radius_lin", F64)],
+    iteration_columns=(field("system", I64), field("ell", F64)),
+    plant="synthetic")
+"""``runs.parquet`` and ``iterations.parquet`` of the synthetic family (:mod:`..runs`)."""
+SWEEP = SweepFace(samples="samples_median", over=" and ℓ")
+"""A sweep's cell is a point's rows over ℓ: samples are each ℓ's median."""
 
 
 def write_figures(s: dict, dir_path: Path, formats: tuple[str, ...] = ("png", "pdf")
@@ -102,10 +127,10 @@ def write(res: syn.SyntheticResult, d) -> dict:
     """Write every result file of ``res`` into an open
     :class:`~hybridpg_mj.files.outdir.ResultsDir` ``d``; return the summary."""
     s = syn.summary(res)
-    iterations = iteration_table(
-        "synthetic", res.methods, res.search, identity("synthetic", s),
+    iterations = TABLES.iteration_table(
+        res.methods, res.search, TABLES.identity(s),
         {"system": res.run_system, "ell": res.systems.ell[res.run_system]})
-    write_run_files(d, kind="synthetic", config=syn.config_record(res),
+    write_run_files(d, tables=TABLES, config=syn.config_record(res),
                     provenance=syn.provenance_record(res), records=syn.run_records(res),
                     iterations=iterations, summary=s, timing=syn.timing(res))
     write_figures(json.loads(dumps(s)), d.file("."))  # as redraw sees it: the same bytes
