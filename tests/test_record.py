@@ -217,19 +217,22 @@ def test_connect_to_nothing_is_an_error(tmp_path):
 def test_flags():
     import argparse
 
-    from hybridpg_mj.cli.flags import add_rerun_flags
-    from hybridpg_mj.record import sinks_from_args
+    from hybridpg_mj.cli.flags import add_rerun_flags, recording
+    from hybridpg_mj.record import sinks_for
     from hybridpg_mj.record.addresses import DEFAULT_CONNECT
 
     p = argparse.ArgumentParser()
     add_rerun_flags(p)
-    assert sinks_from_args(p.parse_args([]), Path("d")) is None
-    s = sinks_from_args(p.parse_args(["--rerun"]), Path("d"))
+
+    def sinks(*argv: str):
+        return sinks_for(recording(p.parse_args(list(argv))), Path("d"))
+
+    assert sinks() is None
+    s = sinks("--rerun")
     assert s.file == Path("d/recording.rrd") and s.connect is None and not s.serve
-    s = sinks_from_args(p.parse_args(["--rerun-connect"]), Path("d"))
+    s = sinks("--rerun-connect")
     assert s.connect == DEFAULT_CONNECT and s.file == Path("d/recording.rrd")
-    s = sinks_from_args(p.parse_args(["--rerun-connect", "127.0.0.1:9999", "--rerun-serve"]),
-                        Path("d"))
+    s = sinks("--rerun-connect", "127.0.0.1:9999", "--rerun-serve")
     assert s.connect == "rerun+http://127.0.0.1:9999/proxy" and s.serve
 
 

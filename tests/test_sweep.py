@@ -505,3 +505,22 @@ def test_plot_partial_prints_the_finished_units_and_writes_nothing(board, tmp_pa
     assert out.startswith("1 of 2 units finished (") and "## Condition `paper`" in out
     assert sorted(p.relative_to(copy) for p in copy.rglob("*")) == before
     assert main(["plot", str(tmp_path), "--partial"]) == 2
+
+
+def test_a_map_cell_is_the_mean_rate_and_the_median_samples_of_a_points_rows():
+    """The sensitivity maps' cell: a synthetic point pools its ℓ rows (its report's
+    SweepFace names their samples), a pendulum point has one row per method."""
+    from hybridpg_mj.report.sweep import cell_metrics
+
+    syn = {"methods": {
+        "hybrid": [{"stabilised_rate": 1.0, "samples_median": 300.0},
+                   {"stabilised_rate": 0.5, "samples_median": 100.0},
+                   {"stabilised_rate": 0.0, "samples_median": None}],
+        "model_free": [{"stabilised_rate": 0.25, "samples_median": None}]}}
+    assert cell_metrics("synthetic", syn) == {"hybrid": (0.5, 300.0),
+                                              "model_free": (0.25, float("inf"))}
+    pend = {"methods": {"hybrid": {"stabilised_rate": 0.75, "samples_to_98pct_median": 9.0},
+                        "model_free": {"stabilised_rate": 0.0,
+                                       "samples_to_98pct_median": None}}}
+    assert cell_metrics("pendulum", pend) == {"hybrid": (0.75, 9.0),
+                                              "model_free": (0.0, float("inf"))}

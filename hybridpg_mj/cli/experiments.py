@@ -79,7 +79,7 @@ def cmd_experiment(name: str, args: argparse.Namespace) -> int:
     recordable = experiments.entry(name).recorder is not None
     try:
         outcome = run_experiment(exp, config, out, force=args.force, progress=progress,
-                                 rerun=args if recordable else None,
+                                 recording=flags.recording(args) if recordable else None,
                                  companion=bool(getattr(args, "companion", False)),
                                  shortcuts=shortcuts, on_web_url=show_url,
                                  cache=not args.no_cache)

@@ -21,6 +21,7 @@ from hybridpg_mj.record.addresses import (
     DEFAULT_SERVE_GRPC_PORT,
     DEFAULT_SERVE_WEB_PORT,
     LOOPBACK,
+    Recording,
 )
 
 
@@ -151,6 +152,13 @@ def add_rerun_flags(parser: argparse.ArgumentParser) -> None:
                    help=f"also serve the recording live: gRPC on {LOOPBACK}:"
                         f"{DEFAULT_SERVE_GRPC_PORT} and a web viewer on http://{LOOPBACK}:"
                         f"{DEFAULT_SERVE_WEB_PORT}; implies --rerun")
+
+
+def recording(args: argparse.Namespace) -> Recording:
+    """What :func:`add_rerun_flags`'s flags ask to record."""
+    return Recording(file=bool(getattr(args, "rerun", False)),
+                     connect=getattr(args, "rerun_connect", None),
+                     serve=bool(getattr(args, "rerun_serve", False)))
 
 
 def add_config_flags(p: argparse.ArgumentParser, presets: Sequence[str]) -> None:

@@ -20,6 +20,7 @@ from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.protocol import Experiment, config_document
 from hybridpg_mj.files.outdir import ResultsDir, check_out_dir
 from hybridpg_mj.jobs.memo import optimum_memo
+from hybridpg_mj.record.addresses import Recording
 from hybridpg_mj.registry import load
 
 
@@ -53,21 +54,20 @@ def notice(line: str) -> None:
 
 
 def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = False,
-                   progress: Callable[[Any], None] | None = None, rerun: Any = None,
+                   progress: Callable[[Any], None] | None = None,
+                   recording: Recording | None = None,
                    companion: bool = False, shortcuts: Mapping[str, Any] | None = None,
                    on_web_url: Callable[[str], None] | None = None,
                    cache: bool = True) -> RunOutcome:
     """Run ``config`` of ``exp`` into ``out``; returns the summaries.
 
-    ``rerun``: an object with ``rerun``, ``rerun_connect``, ``rerun_serve`` attributes (the
-    recording flags) or None; ``companion``: also run ``exp.companion``; ``shortcuts``: the
-    flags the user gave (the companion's config may depend on them); ``cache``: keep and
-    reuse reference optima in the user's cache (:mod:`hybridpg_mj.files.cache`).
+    ``recording``: where to record it (None: nowhere); ``companion``: also run
+    ``exp.companion``; ``shortcuts``: the flags the user gave (the companion's config may
+    depend on them); ``cache``: keep and reuse reference optima in the user's cache
+    (:mod:`hybridpg_mj.files.cache`).
     """
     check_out_dir(out, force)
-    wants_recording = rerun is not None and (
-        getattr(rerun, "rerun", False) or getattr(rerun, "rerun_connect", None) is not None
-        or getattr(rerun, "rerun_serve", False))
+    wants_recording = recording is not None and recording.wanted
     recorder_target = experiments.entry(exp.name).recorder
     if wants_recording and recorder_target is None:
         raise InputError(f"{exp.name} has no Rerun recording; drop --rerun/--rerun-connect/"
@@ -87,9 +87,9 @@ def run_experiment(exp: Experiment, config: Any, out: Path, *, force: bool = Fal
 
             with deferred():  # rerun loads whole or not at all
                 from hybridpg_mj.record.recorders import open_recorder
-                from hybridpg_mj.record.sinks import sinks_from_args
+                from hybridpg_mj.record.sinks import sinks_for
 
-            recorder = open_recorder(recorder_target, sinks_from_args(rerun, d.path), config)
+            recorder = open_recorder(recorder_target, sinks_for(recording, d.path), config)
             if recorder.web_url and on_web_url is not None:
                 on_web_url(recorder.web_url)
         for line in (exp.notices(config) if exp.notices is not None else ()):

@@ -1,11 +1,12 @@
 """Rerun recordings of the experiments (``--rerun``), fed by the search callback.
 
-Live: a :class:`~hybridpg_mj.record.sinks.RerunSinks` (``sinks_from_args``), then
-:func:`~hybridpg_mj.record.recorders.open_recorder` as the search's progress callback and its
-``finish(result, summary, config)`` at the end.  After the fact: ``pendulum_recording``,
-``synthetic_recording``, ``landscape_recording``.  ``read_properties(path)`` reads a
-recording's properties back.  The names below are imported when first used (``rerun`` is
-slow to load and the command line must start fast).
+Live: a :class:`~hybridpg_mj.record.sinks.RerunSinks` (``sinks_for`` of a
+:class:`~hybridpg_mj.record.addresses.Recording`), then
+:func:`~hybridpg_mj.record.recorders.open_recorder` as the search's progress callback and
+its ``finish(result, summary, config)`` at the end. After the fact: ``pendulum_recording``,
+``synthetic_recording``, ``landscape_recording``. ``read_properties(path)`` reads a
+recording's properties back. The names below are imported when first used (``rerun`` is slow
+to load and the command line must start fast).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ _NAMES = {
     "pendulum_recording": "hybridpg_mj.record.pendulum",
     "read_properties": "hybridpg_mj.record.properties",
     "RerunSinks": "hybridpg_mj.record.sinks",
-    "sinks_from_args": "hybridpg_mj.record.sinks",
+    "sinks_for": "hybridpg_mj.record.sinks",
     "SyntheticRecorder": "hybridpg_mj.record.synthetic",
     "synthetic_recording": "hybridpg_mj.record.synthetic",
     "open_recorder": "hybridpg_mj.record.recorders",

@@ -1,9 +1,9 @@
 """Where a recording goes: the ``.rrd`` file, a running viewer, a served web viewer.
 
-``sinks_from_args`` turns the ``--rerun``, ``--rerun-connect [ADDR]`` and ``--rerun-serve``
-flags into a :class:`RerunSinks`; ``open_stream`` opens a
-recording stream on those sinks.  Any of the three flags writes the file (the live sinks
-come in addition to it, never instead).
+``sinks_for`` turns what the ``--rerun``, ``--rerun-connect [ADDR]`` and ``--rerun-serve``
+flags ask for (a :class:`~hybridpg_mj.record.addresses.Recording`) into a
+:class:`RerunSinks`; ``open_stream`` opens a recording stream on those sinks. Any of the
+three flags writes the file (the live sinks come in addition to it, never instead).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from hybridpg_mj.record.addresses import (  # noqa: F401  (DEFAULT_CONNECT re-ex
     DEFAULT_SERVE_GRPC_PORT,
     DEFAULT_SERVE_WEB_PORT,
     LOOPBACK,
+    Recording,
     grpc_url,
 )
 
@@ -50,15 +51,14 @@ class RerunSinks:
     """Port of the hosted web viewer (only with ``serve``)."""
 
 
-def sinks_from_args(args, out_dir: Path) -> RerunSinks | None:
-    """The sinks that ``rerun``, ``rerun_connect``, ``rerun_serve`` (attributes of ``args``)
-    ask for, with the file at ``out_dir/recording.rrd``; None if none."""
-    connect = getattr(args, "rerun_connect", None)
-    serve = bool(getattr(args, "rerun_serve", False))
-    if not (getattr(args, "rerun", False) or connect is not None or serve):
+def sinks_for(recording: Recording, out_dir: Path) -> RerunSinks | None:
+    """The sinks that ``recording`` asks for, with the file at ``out_dir/recording.rrd``;
+    None if it asks for none."""
+    if not recording.wanted:
         return None
     return RerunSinks(file=Path(out_dir) / "recording.rrd",
-                      connect=grpc_url(connect) if connect is not None else None, serve=serve)
+                      connect=None if recording.connect is None else grpc_url(recording.connect),
+                      serve=recording.serve)
 
 
 MAX_URL_CHARS = 2048
