@@ -283,17 +283,26 @@ def test_plot_of_a_sweep_refuses_a_link_a_copy_and_a_held_lock(tiny, tmp_path, c
 
 def test_a_killed_worker_fails_its_unit_and_the_sweep_goes_on(tiny, tmp_path):
     """SIGKILL of a worker (as the OOM killer would): its unit is failed with the reason,
-    the others finish, the lock is released, exit status 3; --resume runs it again."""
+    the others finish, the lock is released, exit status 3; --resume runs it again.
+
+    From outside, a worker between two units (its result sent, the next not yet given) is
+    not told apart from a busy one; a kill that lands there fails no unit, which is seen
+    (exit 0, every unit done) and the sweep is run again, at most three times."""
     out = tmp_path / "s"
-    proc = subprocess.Popen([sys.executable, "-m", "hybridpg_mj", "sweep", str(tiny), "--out",
-                             str(out), "--quiet", "--workers", "2"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (out / "units").is_dir() or len(_children(proc.pid, True)) < 2:
-        assert proc.poll() is None and time.monotonic() < deadline
-        time.sleep(0.02)
-    os.kill(_children(proc.pid, True)[0], signal.SIGKILL)
-    err = proc.communicate(timeout=300)[1]
+    for attempt in range(3):
+        proc = subprocess.Popen([sys.executable, "-m", "hybridpg_mj", "sweep", str(tiny),
+                                 "--out", str(out), "--quiet", "--workers", "2",
+                                 *(["--force"] if attempt else [])],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while not (out / "units").is_dir() or not _children(proc.pid, True):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.02)
+        os.kill(_children(proc.pid, True)[0], signal.SIGKILL)
+        err = proc.communicate(timeout=300)[1]
+        if proc.returncode != 0:
+            break
+        assert len(list((out / "units").glob("*.json"))) == TINY_UNITS, err
     assert proc.returncode == 3, err
     summary = json.loads((out / "summary.json").read_text())
     failed = [p for p in summary["points"] if p["error"] is not None]

@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 from hybridpg_mj.cli import flags
-from hybridpg_mj.errors import InputError
 
 
 def register(sub, name: str, help: str) -> None:
@@ -43,65 +41,31 @@ def register(sub, name: str, help: str) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from hybridpg_mj import experiments
     from hybridpg_mj.experiments.protocol import identifier
-    from hybridpg_mj.files.sweepdir import SweepDir
-    from hybridpg_mj.jobs import backends
-    from hybridpg_mj.jobs.progress import UnitProgress
-    from hybridpg_mj.jobs.sweep import format_plan, load_plan
+    from hybridpg_mj.jobs.sweep import format_plan, load_plan, run_sweep
     from hybridpg_mj.report.sweep import table
 
     plan = load_plan(args.file)
     if args.print_plan:
         print(format_plan(plan))
         return 0
-    if args.backend == "ray":
-        backends.require_ray()
-    elif args.ray_address is not None:
-        raise InputError("--ray-address needs --backend ray")
     out = args.out or Path("results") / identifier(f"sweep-{args.file.stem}",
                                                    "the default output name (use --out)")
-    d = SweepDir(out, plan, args.resume, args.force, tabulates=experiments.sweep_rows)
-    try:
-        todo = [u for u in plan.units if u.id not in d.done]
-        if not args.quiet and d.done:
-            print(f"resuming {d.out}: {len(d.done)} of {len(plan.units)} units done, "
-                  f"{len(todo)} to run", file=sys.stderr)
-        backend = backends.make_backend(args.backend, args.workers, args.local_pool,
-                                        args.unit_threads, args.ray_address,
-                                        cache=not args.no_cache)
-        progress = UnitProgress(len(plan.units), len(d.done), args.quiet,
-                                f"sweep {args.file.stem}")
-        t0 = time.perf_counter()
-        try:
-            for unit, result in backend.run(todo):
-                d.record(unit, result)
-                progress.update(result["timing"]["samples"]
-                                + (result["timing"]["eval_samples"] or 0))
-        finally:
-            progress.close()
-        wall = time.perf_counter() - t0
-        ran = [d.done[u.id]["timing"] for u in todo]
-        summary = d.finish({
-            "backend": args.backend, **backend.describe(), "wall_s": wall,
-            "units_run": len(todo), "units_skipped": len(plan.units) - len(todo),
-            "samples": sum(t["samples"] for t in ran),
-            "eval_samples": sum(t["eval_samples"] or 0 for t in ran),
-            "unit_wall_s_sum": sum(t["wall_s"] for t in ran)}, experiments.sweep_rows)
-    finally:
-        d.close()
+    done = run_sweep(plan, out, resume=args.resume, force=args.force, backend=args.backend,
+                     workers=args.workers, local_pool=args.local_pool,
+                     unit_threads=args.unit_threads, ray_address=args.ray_address,
+                     cache=not args.no_cache, quiet=args.quiet)
     if not args.quiet:
-        print(table(summary))
-        print(f"sweep: {d.out}/summary.json ({len(todo)} units run, "
-              f"{len(plan.units) - len(todo)} resumed, {wall:.1f} s)")
-    failed = [p for p in summary["points"] if p["error"] is not None]
-    for p in failed:
+        print(table(done.summary))
+        print(f"sweep: {done.out}/summary.json ({done.ran} units run, "
+              f"{done.resumed} resumed, {done.wall_s:.1f} s)")
+    for p in done.failed:
         print(f"hybridpg: unit {p['unit']} ({p['name']}) failed: {p['error']}",
               file=sys.stderr)
-    if failed:
-        print(f"hybridpg: {len(failed)} of {len(plan.units)} units failed (exit status 3)",
-              file=sys.stderr)
-    return FAILED_UNITS if failed else 0
+    if done.failed:
+        print(f"hybridpg: {len(done.failed)} of {len(plan.units)} units failed (exit status "
+              f"3)", file=sys.stderr)
+    return FAILED_UNITS if done.failed else 0
 
 
 FAILED_UNITS = 3

@@ -1,7 +1,8 @@
 """``hybridpg sweep FILE.toml --out DIR``: grids of experiments as independent, resumable units.
 
 (One module: the file schema, its validation, the unit plan, the directory protocol and
-the command are one contract read top to bottom; the backends and the maps are apart.)
+the loop that runs it, :func:`run_sweep`, are one contract read top to bottom; the
+backends and the maps are apart, and the command line only parses and prints.)
 
 The sweep file (TOML; JSON also read) is a list of experiments, each a preset plus fixed
 settings plus a grid::
@@ -211,3 +212,76 @@ def format_plan(plan: Plan) -> str:
 
 def _fields(doc: dict) -> dict:
     return {k: v for k, v in doc.items() if k != "experiment"}
+
+
+# ----------------------------------------------------------------------------- the loop
+
+
+@dataclass(frozen=True)
+class SweepOutcome:
+    """What :func:`run_sweep` returns."""
+
+    out: Path
+    summary: dict
+    """The sweep's ``summary.json`` object."""
+    ran: int
+    """Units run by this call."""
+    resumed: int
+    """Units found done in ``out`` (``resume``)."""
+    wall_s: float
+
+    @property
+    def failed(self) -> list[dict]:
+        """The points whose unit failed (each with its ``error``)."""
+        return [p for p in self.summary["points"] if p["error"] is not None]
+
+
+def run_sweep(plan: Plan, out: Path, *, resume: bool = False, force: bool = False,
+              backend: str = "local", workers: int | None = None,
+              local_pool: str = "process", unit_threads: int | None = None,
+              ray_address: str | None = None, cache: bool = True,
+              quiet: bool = False) -> SweepOutcome:
+    """Run the units of ``plan`` not yet done in the sweep directory ``out`` on ``backend``
+    (:func:`hybridpg_mj.jobs.backends.make_backend` takes the rest), record each as it
+    finishes, and write the summary when all are done.  ``quiet``: no progress bar and no
+    resume line on stderr."""
+    import sys
+    import time
+
+    from hybridpg_mj.files.sweepdir import SweepDir
+    from hybridpg_mj.jobs import backends
+    from hybridpg_mj.jobs.progress import UnitProgress
+
+    if backend == "ray":
+        backends.require_ray()
+    elif ray_address is not None:
+        raise InputError("--ray-address needs --backend ray")
+    d = SweepDir(out, plan, resume, force, tabulates=experiments.sweep_rows)
+    try:
+        todo = [u for u in plan.units if u.id not in d.done]
+        if not quiet and d.done:
+            print(f"resuming {d.out}: {len(d.done)} of {len(plan.units)} units done, "
+                  f"{len(todo)} to run", file=sys.stderr)
+        runner = backends.make_backend(backend, workers, local_pool, unit_threads,
+                                       ray_address, cache=cache)
+        progress = UnitProgress(len(plan.units), len(d.done), quiet,
+                                f"sweep {plan.source.stem}")
+        t0 = time.perf_counter()
+        try:
+            for unit, result in runner.run(todo):
+                d.record(unit, result)
+                progress.update(result["timing"]["samples"]
+                                + (result["timing"]["eval_samples"] or 0))
+        finally:
+            progress.close()
+        wall = time.perf_counter() - t0
+        ran = [d.done[u.id]["timing"] for u in todo]
+        summary = d.finish({
+            "backend": backend, **runner.describe(), "wall_s": wall,
+            "units_run": len(todo), "units_skipped": len(plan.units) - len(todo),
+            "samples": sum(t["samples"] for t in ran),
+            "eval_samples": sum(t["eval_samples"] or 0 for t in ran),
+            "unit_wall_s_sum": sum(t["wall_s"] for t in ran)}, experiments.sweep_rows)
+    finally:
+        d.close()
+    return SweepOutcome(d.out, summary, len(todo), len(plan.units) - len(todo), wall)
