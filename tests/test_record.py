@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from hybridpg_mj.experiments.protocol import config_document
 from hybridpg_mj.files.outdir import load_jsonl
 from hybridpg_mj.record import read_properties
 from hybridpg_mj.record.common import PALETTE
@@ -72,9 +73,9 @@ def pendulum_rrd(tmp_path_factory):
     recorder = PendulumRecorder.for_config(RerunSinks(file=out / "recording.rrd"), config)
     res = pend.run_pendulum(config, recorder)
     records = pend.run_records(res)
-    (out / "config.json").write_text(dumps(pend.config_record(res)))
+    (out / "config.json").write_text(dumps(config_document(pend.SPEC, res.config)))
     (out / "runs.jsonl").write_text("".join(dumps(r) + "\n" for r in records))
-    recorder.finish(res, records, pend.config_record(res))
+    recorder.finish(res, records, config_document(pend.SPEC, res.config))
     return out
 
 
@@ -291,7 +292,7 @@ def test_synthetic_recording(tmp_path):
 
     config = syn.SyntheticConfig(runs=2, search=dataclasses.replace(syn.default_search(), M=3))
     res = syn.run_synthetic(config)
-    records, cfg = syn.run_records(res), syn.config_record(res)
+    records, cfg = syn.run_records(res), config_document(syn.SPEC, res.config)
     path = tmp_path / "recording.rrd"
     synthetic_recording(res, syn.summary(res), cfg, path, records)
     assert verify(path).returncode == 0

@@ -30,7 +30,6 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import identify_least_squares, linearize, lqr
 from hybridpg_mj.control.lqr import LQRError
 from hybridpg_mj.errors import InputError
@@ -313,10 +312,6 @@ def summary(res: MismatchResult) -> dict:
         "k_lin_limits": {p: {**limits(*res.scan[p]), "scan": res.scan[p][0],
                              "outcomes": list(res.scan[p][1])} for p in res.scan},
     }
-
-
-def config_record(res: MismatchResult) -> dict:
-    return {"experiment": "mismatch", **to_dict(res.config)}
 
 
 SPEC = Experiment(

@@ -41,7 +41,6 @@ from pathlib import Path
 import numpy as np
 
 from hybridpg_mj.conditions import rollout_stream
-from hybridpg_mj.config import to_dict
 from hybridpg_mj.control import linearize
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
@@ -431,11 +430,6 @@ def final_windows(plant: Plant, config: PendulumConfig, tk: Task,
     bad = ~np.all(np.isfinite(K_final), axis=(1, 2))
     return FixedWindows(fw.horizons_s, np.where(bad, np.inf, fw.cost),
                         np.where(bad[:, None], np.inf, fw.ratio))
-
-
-def config_record(res: PendulumResult) -> dict:
-    """``config.json``: exactly the config (``--config`` takes it back)."""
-    return {"experiment": "pendulum", **to_dict(res.config)}
 
 
 def provenance_record(res: PendulumResult) -> dict:

@@ -222,9 +222,10 @@ def default_out(exp: Experiment, config: Any) -> Path:
     return Path("results") / identifier(exp.out_name(config), "the default output name")
 
 
-def config_document(exp: Experiment, config: Any) -> dict:
-    """The ``config.json`` object: ``{"experiment": name, **config}``."""
-    return {"experiment": exp.name, **to_dict(config)}
+def config_document(exp: Experiment | str, config: Any) -> dict:
+    """The ``config.json`` object of ``config`` of experiment ``exp`` (or its name): ``{
+    "experiment": name, **config}``, which ``--config`` takes back."""
+    return {"experiment": exp if isinstance(exp, str) else exp.name, **to_dict(config)}
 
 
 @dataclass(frozen=True)

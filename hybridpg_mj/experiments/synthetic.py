@@ -60,7 +60,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hybridpg_mj.config import to_dict
 from hybridpg_mj.errors import InputError
 from hybridpg_mj.experiments.common import (
     MAX_ENV_STEPS,
@@ -420,11 +419,6 @@ def run_records(res: SyntheticResult) -> list[dict]:
             "outcome_curve": [str(o) for o in sr.outcome[r]],
         })
     return records
-
-
-def config_record(res: SyntheticResult) -> dict:
-    """``config.json``: exactly the config (``--config`` takes it back)."""
-    return {"experiment": "synthetic", **to_dict(res.config)}
 
 
 def provenance_record(res: SyntheticResult) -> dict:

@@ -22,7 +22,6 @@ there: a Rerun 0.41 view cannot pick its own timeline, rerun-io/rerun#6828).
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -30,6 +29,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from hybridpg_mj.experiments.protocol import config_document
 from hybridpg_mj.plants import make_plant
 from hybridpg_mj.record.common import finite_or_nan, outcome_of, send_series
 from hybridpg_mj.record.live import LiveRecorder
@@ -108,7 +108,7 @@ class PendulumRecorder(LiveRecorder):
     @classmethod
     def for_config(cls, sinks: RerunSinks, config, verdict: dict | None = None):
         """From a ``PendulumConfig`` (before the run: ``config.json`` comes at ``finish``)."""
-        cfg = {"experiment": "pendulum", **dataclasses.asdict(config)}
+        cfg = config_document("pendulum", config)
         return cls(sinks, cfg, config.runs, plant=config.plant or "model", preset=config.preset,
                    verdict=verdict)
 
@@ -302,8 +302,7 @@ def _log_bodies(rec: TeeStream, label: str, view: ViewModel, X: np.ndarray, U: n
 def pendulum_recording(res, records: list[dict], path: Path, config: dict | None = None) -> None:
     """Write the whole recording of a finished pendulum experiment to ``path``."""
     cfg = res.config
-    config = config if config is not None else {"experiment": "pendulum",
-                                                **dataclasses.asdict(cfg)}
+    config = config if config is not None else config_document("pendulum", cfg)
     recorder = PendulumRecorder(RerunSinks(file=Path(path)), config, cfg.runs,
                                 plant=cfg.plant or "model", preset=cfg.preset)
     recorder.finish(res, records, config)

@@ -13,12 +13,12 @@ Live (:class:`SyntheticRecorder` as the search callback) or after the fact
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import rerun.blueprint as rrb
 
+from hybridpg_mj.experiments.protocol import config_document
 from hybridpg_mj.record.common import finite_or_nan, outcome_of, send_series
 from hybridpg_mj.record.live import LiveRecorder
 from hybridpg_mj.record.pendulum import METHODS, replay
@@ -61,7 +61,7 @@ class SyntheticRecorder(LiveRecorder):
     def for_config(cls, sinks: RerunSinks, config, verdict: dict | None = None):
         """From a ``SyntheticConfig`` (systems are ℓ-major: system s has ℓ index s // runs)."""
         ell_index = np.repeat(np.arange(len(config.ells)), config.runs)
-        cfg = {"experiment": "synthetic", **dataclasses.asdict(config)}
+        cfg = config_document("synthetic", config)
         return cls(sinks, cfg, ell_index, preset=config.preset, verdict=verdict)
 
     def finish(self, res, summary: dict, config: dict | None = None,

@@ -29,9 +29,9 @@ from hybridpg_mj.report.figures import save
 def write(res: LandscapeResult, d) -> dict:
     """Write ``config.json``, ``summary.json``, ``details.json`` and the figures into the
     open results directory ``d``; return the summary."""
-    from hybridpg_mj.config import to_dict
+    from hybridpg_mj.experiments.protocol import config_document
 
-    return _write(res, d.path, {"experiment": "landscape", **to_dict(res.config)})
+    return _write(res, d.path, config_document("landscape", res.config))
 
 
 def _write(res: LandscapeResult, out_dir: Path, config: dict | None) -> dict:

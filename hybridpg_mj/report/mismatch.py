@@ -5,14 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from hybridpg_mj.experiments.common import timing_record, versions
-from hybridpg_mj.experiments.mismatch import MismatchResult, config_record, summary
+from hybridpg_mj.experiments.mismatch import SPEC, MismatchResult, summary
+from hybridpg_mj.experiments.protocol import config_document
 from hybridpg_mj.report.runs import config_file_document
 
 
 def write(res: MismatchResult, d) -> dict:
     """Write ``config.json``, ``summary.json``, ``provenance.json``, ``timing.json``."""
     s = summary(res)
-    d.json("config.json", config_file_document(config_record(res), d.out))
+    d.json("config.json", config_file_document(config_document(SPEC, res.config), d.out))
     d.json("summary.json", s)
     d.json("provenance.json", {"experiment": "mismatch", "plant_description": res.plant,
                                "versions": versions()})

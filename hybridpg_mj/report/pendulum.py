@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridpg_mj.experiments import pendulum as pend
+from hybridpg_mj.experiments.protocol import config_document
 from hybridpg_mj.files.fs import own_file, own_json
 from hybridpg_mj.files.tables import field
 from hybridpg_mj.report import figures
@@ -38,7 +39,7 @@ def write(res: pend.PendulumResult, d) -> dict:
     :class:`~hybridpg_mj.files.outdir.ResultsDir` ``d``; return the summary."""
     summary = pend.summary(res)
     iterations = TABLES.iteration_table(res.methods, res.search, TABLES.identity(summary))
-    config = config_file_document(pend.config_record(res), d.out)
+    config = config_file_document(config_document(pend.SPEC, res.config), d.out)
     write_run_files(d, tables=TABLES, config=config,
                     provenance=pend.provenance_record(res), records=pend.run_records(res),
                     iterations=iterations, summary=summary, timing=pend.timing(res))

@@ -13,6 +13,7 @@ import numpy as np
 
 from hybridpg_mj.experiments import synthetic as syn
 from hybridpg_mj.experiments.common import METHODS
+from hybridpg_mj.experiments.protocol import config_document
 from hybridpg_mj.files.fs import own_json
 from hybridpg_mj.files.tables import field
 from hybridpg_mj.jsonio import dumps
@@ -130,7 +131,7 @@ def write(res: syn.SyntheticResult, d) -> dict:
     iterations = TABLES.iteration_table(
         res.methods, res.search, TABLES.identity(s),
         {"system": res.run_system, "ell": res.systems.ell[res.run_system]})
-    write_run_files(d, tables=TABLES, config=syn.config_record(res),
+    write_run_files(d, tables=TABLES, config=config_document(syn.SPEC, res.config),
                     provenance=syn.provenance_record(res), records=syn.run_records(res),
                     iterations=iterations, summary=s, timing=syn.timing(res))
     write_figures(json.loads(dumps(s)), d.file("."))  # as redraw sees it: the same bytes

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hybridpg_mj.config import to_dict
 from hybridpg_mj.experiments import theory as th
+from hybridpg_mj.experiments.protocol import config_document
 
 
 def write(res: th.ThresholdResult, d) -> dict:
     """``config.json``, ``threshold.json``, ``timing.json`` into ``d``; returns the summary."""
     s = th.threshold_summary(res)
-    d.json("config.json", {"experiment": "theory", **to_dict(res.config)})
+    d.json("config.json", config_document("theory", res.config))
     d.json("threshold.json", s)
     d.json("timing.json", res.wall_time)
     return s
