@@ -6,6 +6,7 @@ import pytest
 from hybridpg_mj.plants import SyntheticPlant
 from hybridpg_mj.search import Problem, SearchConfig, policy_search
 from hybridpg_mj.search import estimators as est
+from hybridpg_mj.search.steps import STEP_RULES
 from hybridpg_mj.verdict import VerdictConfig, plant_local_model
 
 
@@ -82,6 +83,33 @@ def test_search_descends_on_a_linear_plant_and_counts_samples(estimator):
     per = cfg.rollouts_per_iteration * cfg.T
     np.testing.assert_array_equal(res.samples[:, -1], cfg.M * per)
     np.testing.assert_array_equal(res.samples[:, 1], per)
+
+
+@pytest.mark.parametrize("estimator, step",
+                         [(e, "normalized") for e in est.ESTIMATORS]
+                         + [("two_point", r) for r in STEP_RULES if r != "normalized"])
+def test_every_registered_estimator_and_step_rule_runs_counts_and_repeats(estimator, step):
+    """Each entry of the registries (a new one is covered without editing this test): the
+    search counts its rollouts per iteration (``J`` or ``2 J`` of ``T`` steps), keeps a
+    stable start stable on a linear plant, and gives the same numbers twice."""
+    cfg = SearchConfig(estimator=estimator, step=step, eta=0.002, r=0.01, J=2, T=60, M=4)
+    A, B = np.array([[1.1, 0.2], [0.0, 0.9]]), np.array([[1.0], [0.5]])
+    K0 = np.tile(np.array([[[0.9, 0.6]]]), (2, 1, 1))
+
+    def run():
+        prob = _linear_problem(2)
+        prob = Problem.shared(prob.plant_for(prob.systems[:1]), prob.Q, prob.R, prob.x0s[0],
+                              2, prob.model, verdict=prob.verdict,
+                              linear_model=(A[None], B[None]))
+        return policy_search(prob, K0, cfg, [np.random.default_rng(i) for i in range(2)])
+
+    a, b = run(), run()
+    per = est.ESTIMATORS[estimator].rollouts(cfg.J) * cfg.T
+    assert cfg.rollouts_per_iteration * cfg.T == per
+    counted = np.tile(per * np.arange(1, cfg.M + 1), (2, 1))
+    np.testing.assert_array_equal(a.samples[:, 1:], counted)
+    assert a.stabilised.all() and np.isfinite(a.cost).all()
+    np.testing.assert_array_equal(a.K, b.K)
 
 
 def test_same_seed_same_result_and_runs_do_not_depend_on_batch_mates():

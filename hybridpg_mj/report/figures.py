@@ -31,13 +31,15 @@ def save(fig, stem: Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     from hybridpg_mj.files import fs
 
     paths = []
-    for fmt in formats:
-        path = Path(f"{stem}.{fmt}")
-        meta = {"CreationDate": None} if fmt == "pdf" else {"Software": None}
-        fs.write_aside(path, lambda fh, fmt=fmt, meta=meta: fig.savefig(
-            fh, format=fmt, dpi=120, metadata=meta))
-        paths.append(path)
-    plt.close(fig)
+    try:
+        for fmt in formats:
+            path = Path(f"{stem}.{fmt}")
+            meta = {"CreationDate": None} if fmt == "pdf" else {"Software": None}
+            fs.write_aside(path, lambda fh, fmt=fmt, meta=meta: fig.savefig(
+                fh, format=fmt, dpi=120, metadata=meta))
+            paths.append(path)
+    finally:
+        plt.close(fig)
     return paths
 
 

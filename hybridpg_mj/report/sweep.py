@@ -4,7 +4,7 @@ sensitivity maps (``runners/sensitivity.py``).  Nothing here simulates.
 **Per grid axis** (:func:`redraw`, from ``DIR/summary.parquet``; from ``summary.json`` for a
 sweep written before that table existed): for every experiment of the sweep (its ``name``)
 and every key of its grid, ``DIR/figures/<name>_vs_<key>.png`` (non-alphanumerics of both
-as ``_``), written atomically (a temporary file in ``DIR/figures``, then ``os.replace``).
+as ``_``), written whole or not at all (:func:`~hybridpg_mj.report.figures.save`).
 The x axis is the key's values, sorted, evenly spaced (so a log-spaced η reads well); each
 method (a leaderboard's method × start) has one series in two panels: the stabilised rate,
 the mean over the experiment's other grid axes (and over ℓ for the synthetic family), and
@@ -407,7 +407,7 @@ def _axis_figure(rows: list[dict], name: str, axis: str, others: list[str],
     over += face.over
     fig.suptitle(f"{name} ({kind}) vs {axis}{over}"
                  + (f"; {errors} failed units left out" if errors else ""), fontsize=9)
-    return _save_png(fig, path)
+    return save(fig, path.with_suffix(""), formats=("png",))[0]
 
 
 def _key(v) -> tuple:
@@ -415,14 +415,3 @@ def _key(v) -> tuple:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         return (1, v if isinstance(v, str) else dumps(v))
     return (0, v)
-
-
-def _save_png(fig, path: Path) -> Path:
-    """Save ``fig`` as PNG at ``path`` atomically (a temporary file beside it, then
-    ``os.replace``; no software stamp, so the same figure gives the same bytes)."""
-    try:
-        fs.write_aside(path, lambda fh: fig.savefig(fh, format="png", dpi=120,
-                                                    metadata={"Software": None}))
-    finally:
-        plt.close(fig)
-    return path

@@ -20,6 +20,9 @@ biased by the model's ``∇C − ∇C_r = O(r²)``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -85,3 +88,40 @@ def model_cv_one_point(U: np.ndarray, costs: np.ndarray, model_costs: np.ndarray
     estimate on the differences ``Ĉ_j − C_model(K + U_j)`` (same ``U_j``, same ``x0_j``)."""
     with np.errstate(invalid="ignore", over="ignore"):
         return model_grad + one_point(U, costs - model_costs, r)
+
+
+# ----------------------------------------------------------------------------- by name
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """A gradient estimator by name (``SearchConfig.estimator``), as the search uses it."""
+
+    name: str
+    antithetic: bool
+    """Rolls out ``K ± U_j`` (``2 J`` rollouts per iteration, ``+`` first), else ``K + U_j``."""
+    uses_model: bool
+    """Needs the model's costs of the candidates and its exact gradient at ``K``."""
+    estimate: Callable[..., np.ndarray]
+    """``estimate(U (J, p, n), C (J,) or (2 J,), r, top, model_C, model_grad) -> ĝ (p, n)``
+    (``model_C``, ``model_grad``: None unless :attr:`uses_model`)."""
+
+    def rollouts(self, J: int) -> int:
+        """Rollouts per iteration with ``J`` directions."""
+        return 2 * J if self.antithetic else J
+
+
+ESTIMATORS: dict[str, Estimator] = {e.name: e for e in (
+    Estimator("one_point", False, False,
+              lambda U, C, r, top, mC, mg: one_point(U, C, r)),
+    Estimator("two_point", True, False,
+              lambda U, C, r, top, mC, mg: two_point(U, C[:len(U)], C[len(U):], r)),
+    Estimator("ars", True, False,
+              lambda U, C, r, top, mC, mg: ars(U, C[:len(U)], C[len(U):], r, top)),
+    Estimator("model_cv", True, True,
+              lambda U, C, r, top, mC, mg: model_cv(U, C[:len(U)], C[len(U):], mC[:len(U)],
+                                                    mC[len(U):], mg, r)),
+    Estimator("model_cv_one_point", False, True,
+              lambda U, C, r, top, mC, mg: model_cv_one_point(U, C, mC, mg, r)),
+)}
+"""Every estimator by name; a new one is one entry here."""

@@ -32,18 +32,16 @@ import numpy as np
 
 from hybridpg_mj.rollout import ClosedLoop, Scheduler
 from hybridpg_mj.search import estimators, model_informed
+from hybridpg_mj.search.estimators import ESTIMATORS
 from hybridpg_mj.search.problem import Problem
+from hybridpg_mj.search.steps import STEP_RULES
 from hybridpg_mj.verdict import FAILED, spectral_radius
 
-ESTIMATORS = ("one_point", "two_point", "ars", "model_cv", "model_cv_one_point")
-STEP_RULES = ("fixed", "normalized", "momentum", "adam", "natural")
 MAX_STEP_SETTING = 1e6
 """The largest step size, smoothing radius or trust region any setting takes (beyond it
 the arithmetic overflows before the search could say anything)."""
 MAX_T = 10_000_000
 """The longest rollout (steps) and the most directions a setting takes."""
-ONE_POINT = ("one_point", "model_cv_one_point")
-"""Estimators that roll out ``K + U_j`` only (``J`` rollouts per iteration, not ``2 J``)."""
 
 
 @dataclass(frozen=True)
@@ -92,9 +90,10 @@ class SearchConfig:
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad field."""
         if self.estimator not in ESTIMATORS:
-            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+            raise ValueError(f"estimator must be one of {tuple(ESTIMATORS)}, got "
+                             f"{self.estimator!r}")
         if self.step not in STEP_RULES:
-            raise ValueError(f"step must be one of {STEP_RULES}, got {self.step!r}")
+            raise ValueError(f"step must be one of {tuple(STEP_RULES)}, got {self.step!r}")
         if self.max_step is not None and not (math.isfinite(self.max_step)
                                               and self.max_step > 0):
             raise ValueError(f"max_step must be finite and > 0, or null, got {self.max_step}")
@@ -134,7 +133,7 @@ class SearchConfig:
 
     @property
     def rollouts_per_iteration(self) -> int:
-        return self.J if self.estimator in ONE_POINT else 2 * self.J
+        return ESTIMATORS[self.estimator].rollouts(self.J)
 
 
 @dataclass(frozen=True)
@@ -220,14 +219,17 @@ def policy_search(
     not used again).  A run whose ``K_m`` has ``ρ(A − B K_m) ≥ 1`` on the model does not go
     ahead at all: that verdict fails whatever the simulation shows.
 
-    (One function on purpose, as brax's ``train``: the loop's state is
-    the arrays below, and every step rule and estimator reads and writes them in place.)"""
+    The estimator and the step rule are the named objects of ``ESTIMATORS``
+    (:mod:`~hybridpg_mj.search.estimators`) and ``STEP_RULES``
+    (:mod:`~hybridpg_mj.search.steps`).  (One function on purpose, as brax's ``train``: the
+    loop's state is the arrays below; a step rule's moments are rows of them.)"""
     config.validate()
     K0 = np.asarray(K0, dtype=float)
     runs, p, n = K0.shape
     if runs != problem.runs or len(rngs) != runs:
         raise ValueError(f"K0 has {runs} runs, the problem {problem.runs}, rngs {len(rngs)}")
     c = config
+    est, rule = ESTIMATORS[c.estimator], STEP_RULES[c.step]
     M, J, r = c.M, c.J, c.r
     top = c.top or J
     per = c.rollouts_per_iteration
@@ -245,7 +247,7 @@ def policy_search(
     failure = [""] * runs
     m1 = np.zeros((runs, p, n))  # momentum / Adam moments
     m2 = np.zeros((runs, p, n))
-    if c.estimator.startswith("model_cv") or c.step == "natural":
+    if est.uses_model or rule.uses_model:
         A_mod, B_mod, Sigma0 = model_informed.problem_models(problem)
         Q, R = problem.Q, problem.R
 
@@ -300,11 +302,11 @@ def policy_search(
         U = np.stack([estimators.sphere_directions(rngs[i], J, (p, n), r, c.orthogonal)
                       for i in act])
         draws = [problem.draws(i, rngs[i], J, c.T) for i in act]
-        pairs = 1 if c.estimator in ONE_POINT else 2  # ±U_j share their x0 and noise
-        if c.estimator in ONE_POINT:
-            cand = K[act, None] + U  # (a, J, p, n)
-        else:
+        pairs = 2 if est.antithetic else 1  # ±U_j share their x0 and noise
+        if est.antithetic:
             cand = np.concatenate([K[act, None] + U, K[act, None] - U], axis=1)  # (a, 2J, p, n)
+        else:
+            cand = K[act, None] + U  # (a, J, p, n)
         x0 = np.stack([np.tile(d.x0, (pairs, 1)) for d in draws])
         noise = None
         if problem.noisy:
@@ -326,49 +328,27 @@ def policy_search(
             m = int(ms[a])
             if ahead[i]:  # found failed while its rollouts ran: nothing of it counts
                 continue
-            if c.estimator == "one_point":
-                g = estimators.one_point(U[a], C_hat[a], r)
-            elif c.estimator == "two_point":
-                g = estimators.two_point(U[a], C_hat[a, :J], C_hat[a, J:], r)
-            elif c.estimator == "ars":
-                g = estimators.ars(U[a], C_hat[a, :J], C_hat[a, J:], r, top)
-            else:  # the model as control variate: same directions, same x0
+            model_C = model_g = None
+            if est.uses_model:  # the model as control variate: same directions, same x0
                 s_ = problem.systems[i]
-                A_i, B_i = A_mod[s_], B_mod[s_]
-                model_C = model_informed.finite_cost(A_i, B_i, Q, R, cand[a], x0[a], c.T)
-                model_g = model_informed.finite_gradient(A_i, B_i, Q, R, K[i], Sigma0[s_],
-                                                         c.T)
-                if c.estimator == "model_cv":
-                    g = estimators.model_cv(U[a], C_hat[a, :J], C_hat[a, J:], model_C[:J],
-                                            model_C[J:], model_g, r)
-                else:
-                    g = estimators.model_cv_one_point(U[a], C_hat[a], model_C, model_g, r)
+                model_C = model_informed.finite_cost(A_mod[s_], B_mod[s_], Q, R, cand[a],
+                                                     x0[a], c.T)
+                model_g = model_informed.finite_gradient(A_mod[s_], B_mod[s_], Q, R, K[i],
+                                                         Sigma0[s_], c.T)
+            g = est.estimate(U[a], C_hat[a], r, top, model_C, model_g)
             gn = float(np.linalg.norm(g))
             if not np.isfinite(gn):
                 steps[i][m] = (gn, None, "a perturbed rollout diverged")
                 ahead[i] = True
                 continue
-            natural = None
-            if c.step == "natural":
+
+            def natural(i=i, g=g):
                 s_ = problem.systems[i]
-                natural = model_informed.natural_step(A_mod[s_], B_mod[s_], Q, R, K[i], g,
-                                                      Sigma0[s_], c.gn_step,
-                                                      c.T if c.gn_finite else None)
-            if natural is not None:
-                delta = natural
-            elif c.step in ("fixed", "natural"):  # natural: the model is unstable at K
-                delta = c.eta * g
-            elif c.step == "normalized":
-                delta = c.eta * g / gn if gn > 0 else 0.0 * g
-            elif c.step == "momentum":
-                m1[i] = c.beta * m1[i] + g
-                delta = c.eta * m1[i]
-            else:
-                b1, b2 = c.adam_betas
-                m1[i] = b1 * m1[i] + (1 - b1) * g
-                m2[i] = b2 * m2[i] + (1 - b2) * g * g
-                mhat, vhat = m1[i] / (1 - b1**m), m2[i] / (1 - b2**m)
-                delta = c.eta * mhat / (np.sqrt(vhat) + 1e-12)
+                return model_informed.natural_step(A_mod[s_], B_mod[s_], Q, R, K[i], g,
+                                                   Sigma0[s_], c.gn_step,
+                                                   c.T if c.gn_finite else None)
+
+            delta = rule.delta(g, gn, m, c, m1[i], m2[i], natural)
             dn = np.linalg.norm(delta)
             if c.max_step is not None and dn > c.max_step:
                 delta = delta * (c.max_step / dn)
