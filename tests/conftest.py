@@ -63,7 +63,7 @@ def rng():
 def _kept_optima():
     """K* kept in this session's cache for experiments run directly (``run_pendulum``...),
     as the command line keeps it in the user's: computed once per model, task and verdict
-    (a run from the cache gives the same bytes, tests/test_cache.py)."""
+    (a run from the cache gives the same bytes, tests/files/test_cache.py)."""
     from hybridpg_mj.jobs.memo import optimum_memo
 
     with optimum_memo():

@@ -5,7 +5,7 @@ episode's first, the last one is ``infos[i]["terminal_observation"]``) and keeps
 ``TimeLimit.truncated``; Gymnasium 1.x's vector environments reset in the next step.  This
 adapter runs :class:`~hybridpg_mj.envs.TaskVectorEnv` in SB3's convention, so that it
 equals SB3's ``DummyVecEnv`` over the single environments with the same seeds, step for
-step (``tests/test_envs.py``), while all copies advance in one simulator::
+step (``tests/envs/test_envs.py``), while all copies advance in one simulator::
 
     from stable_baselines3 import PPO
     from hybridpg_mj.envs import TaskVectorEnv

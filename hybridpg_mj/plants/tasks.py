@@ -118,7 +118,7 @@ class TaskCard:
     noise_scale: float = 1.0
     """The card's factor on a condition's noise levels (sensor and process): a light plant
     takes less.  At the cart-poles' 0.05 N·m the double cart-pole's unclipped ``K_lin``
-    rollouts diverge within 1.5 s (a plain ``mj_step`` loop agrees, tests/test_rollout.py);
+    rollouts diverge within 1.5 s (a plain ``mj_step`` loop agrees, tests/core/test_rollout.py);
     at 0.005 none do.  Its Gymnasium environment clips at ``action_limit`` and so lasts
     longer under the same noise."""
     action_limit: float | None = None

@@ -17,7 +17,7 @@ from hybridpg_mj.plants import TASKS, MujocoPlant, make_model_plant, make_plant,
 from hybridpg_mj.rollout import evaluate
 from hybridpg_mj.verdict import judge, plant_local_model
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 GYM = ("gym-inverted-pendulum", "gym-inverted-double-pendulum")
 
 

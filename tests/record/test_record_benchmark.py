@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from hybridpg_mj.record import read_properties
-from tests.test_record import ENV, chunks, scalar_rows, verify
+from tests.record.test_record import ENV, chunks, scalar_rows, verify
 
 
 def test_benchmark_recording_holds_every_runs_curve(tmp_path):

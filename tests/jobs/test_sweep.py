@@ -491,7 +491,7 @@ grid = { "search.J" = [2] }
 @pytest.mark.slow  # a runner over the maps that test_a_leaderboard_sweep_plans_and_plots draws
 def test_sensitivity_runner_draws_the_maps(tmp_path):
     path = _file(tmp_path, MAPS)
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     proc = subprocess.run([sys.executable, str(root / "runners" / "sensitivity.py"), "--sweep",
                            str(path), "--out", str(tmp_path / "s"), "--workers", "1",
                            "--quiet"], capture_output=True, text=True)

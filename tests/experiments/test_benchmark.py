@@ -22,7 +22,7 @@ from hybridpg_mj.experiments.protocol import build_config
 from hybridpg_mj.plants import task
 from hybridpg_mj.search import Problem
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _config(condition: str = "paper", **kw) -> benchmark.BenchmarkConfig:

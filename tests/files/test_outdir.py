@@ -131,13 +131,21 @@ def test_an_exception_while_writing_leaves_nothing(tmp_path):
 
 def test_sigkill_while_writing_keeps_the_old_result_and_the_next_run_cleans_up(
         capsys, tmp_path):
+    """A run killed (SIGKILL) while it writes into ``--force``'s partial directory: the run
+    says when it is in there with a file written, so the kill is never too late."""
     out = tmp_path / "res"
     text = old_result(out)
-    proc = subprocess.Popen([*LANDSCAPE, "--out", str(out), "--force"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    wait_for(".res.partial-*", tmp_path, proc)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import time\n"
+         "from hybridpg_mj.files.outdir import ResultsDir\n"
+         f"with ResultsDir({str(out)!r}, True) as d:\n"
+         "    d.json('summary.json', {'new': 'half'})\n"
+         "    print('writing', flush=True)\n"
+         "    time.sleep(600)"], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline() == "writing\n"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    proc.stdout.close()
     assert (out / "summary.json").read_text() == text
     stray = [p.name for p in tmp_path.glob(".res.partial-*")]
     assert len(stray) == 1 and str(proc.pid) in stray[0]

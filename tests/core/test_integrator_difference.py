@@ -17,7 +17,7 @@ from hybridpg_mj.control import linearize, lqr
 from hybridpg_mj.plants.tasks import TASKS
 from hybridpg_mj.rollout import evaluate
 
-SCRIPT = Path(__file__).resolve().parents[1] / "runners" / "integrator_difference.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "runners" / "integrator_difference.py"
 
 
 def _runner():

@@ -17,7 +17,7 @@ import numpy as np
 import hybridpg_mj
 from hybridpg_mj.jobs.progress import Progress
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_version_is_the_package_version():
