@@ -1,4 +1,6 @@
-"""``hybridpg methods [--json]``: the registered search methods and their settings."""
+"""``hybridpg methods [--json]``: the registered search methods and their settings;
+``hybridpg methods --check NAME``: whether a method keeps the protocol
+(:func:`~hybridpg_mj.experiments.check.check_method`)."""
 
 from __future__ import annotations
 
@@ -11,6 +13,10 @@ from hybridpg_mj.cli import flags
 def register(sub, name: str, help: str) -> None:
     p = sub.add_parser(name, help=help, description=help, formatter_class=flags.HelpFormatter)
     flags.add_json_flag(p, "text, a line per method and one per setting")
+    p.add_argument("--check", metavar="METHOD", default=None,
+                   help="run METHOD (a registered name, or the 'module:attr' of a "
+                        "MethodSpec) on a small task twice and list every way it breaks "
+                        "the protocol (exit status 3 if any)")
     p.set_defaults(func=cmd_methods)
 
 
@@ -42,6 +48,8 @@ def cmd_methods(args: argparse.Namespace) -> int:
     from hybridpg_mj import methods
     from hybridpg_mj.jsonio import dumps
 
+    if args.check is not None:
+        return cmd_check(args.check, args.json)
     listing = {name: describe(name) for name in methods.registry()}
     if args.json:
         print(dumps(listing))
@@ -56,3 +64,28 @@ def cmd_methods(args: argparse.Namespace) -> int:
         for key, s in d["settings"].items():
             print(f"{'':<18} {key} = {dumps(s['default'])}  {s['doc']}")
     return 0
+
+
+def cmd_check(name: str, as_json: bool) -> int:
+    """``--check``: a built-in runs in this process, a plug-in or a ``module:attr`` as the
+    leaderboard runs plug-ins (isolated)."""
+    from hybridpg_mj import methods
+    from hybridpg_mj.errors import InputError
+    from hybridpg_mj.experiments.check import check_method
+    from hybridpg_mj.jsonio import dumps
+    from hybridpg_mj.methods.isolate import is_plug_in
+
+    if ":" in name:
+        what = name
+    elif name in methods.registry():
+        what = methods.registry()[name][0] if is_plug_in(name) else methods.load(name)
+    else:
+        raise InputError(f"--check: no method {name!r} (hybridpg methods lists them; or give "
+                         f"'module:attr')")
+    problems = check_method(what)
+    if as_json:
+        print(dumps({"method": name, "ok": not problems, "problems": problems}))
+    else:
+        print(f"{name}: keeps the protocol" if not problems else
+              "\n".join([f"{name}: {len(problems)} problem(s)", *problems]))
+    return 3 if problems else 0

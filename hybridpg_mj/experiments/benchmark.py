@@ -311,6 +311,95 @@ def preflight(config: BenchmarkConfig) -> None:
                              f"methods[{i}].settings", f"method {choice.title} on {task}: ")
 
 
+@dataclass(frozen=True)
+class TaskSetup:
+    """What every method's runs on one task share: the problem, the starts, the budget."""
+
+    task: str
+    plant: Any
+    problem: Problem
+    """The runs' problem: the condition's evaluation set, model, noise and streams."""
+    k_lin: np.ndarray
+    k_fd: np.ndarray
+    """The exact model's LQR gain (the start of the K* search)."""
+    starts: np.ndarray
+    """``(runs, p, n)`` every run's start, ordered by start, seed, run."""
+    labels: np.ndarray
+    """``(runs,)`` each run's start (``"k_lin"`` or ``"box"``), seed and index."""
+    seeds: np.ndarray
+    index: np.ndarray
+    budget: int
+    T: int
+    """The rollout horizon (steps) of the task's search."""
+    c_lin: float
+    condition: Any
+    """The task's condition (:func:`~hybridpg_mj.experiments.task.condition_task`)."""
+    tc: Any
+    """The task's pendulum config (:func:`task_config`)."""
+
+    def exact(self, K: np.ndarray) -> np.ndarray:
+        """``(k,)`` the noise-free C(K) over the evaluation set of gains ``K: (k, p, n)``."""
+        return self.problem.exact_cost(np.zeros(len(K), dtype=int), K)
+
+
+def prepare_task(config: BenchmarkConfig, task: str) -> TaskSetup:
+    """The plant, its condition and problem, K_lin (refused if it does not stabilise every
+    state of the evaluation set) and every run's start on ``task``."""
+    tc = task_config(config, task)
+    plant = build_plant(tc)
+    A, B = linearize(plant)
+    tk, k_fd = resolve_task(tc, plant, A, B)
+    cond = condition_task(config.condition, task_card(task), plant, tk.x0, A, B)
+    k_lin = lqr_gain(cond.A, cond.B, tk.Q, tk.R, f"the {cond.model['kind']} model of {task}")
+    search = pendulum.search_for(tc.search, plant)
+    budget = config.budget or search.M * search.rollouts_per_iteration * search.T
+    model = plant_local_model(plant, A, B, safety=tc.verdict.safety)
+    labels = np.array([s for s in config.starts for _ in config.seeds
+                       for _ in range(config.runs)])
+    seeds = np.array([seed for _ in config.starts for seed in config.seeds
+                      for _ in range(config.runs)])
+    index = np.array([j for _ in config.starts for _ in config.seeds
+                      for j in range(config.runs)])
+    noise = config.condition.noise.scaled(task_card(task).noise_scale)
+    problem = Problem.shared(
+        plant, tk.Q, tk.R, cond.states, len(labels), model, threads=tc.threads,
+        verdict=tc.verdict, linear_model=(cond.A[None], cond.B[None]),
+        initial=cond.initial, sensor=noise.sensor, process=noise.process,
+        streams=None if config.condition.is_paper else streams(labels, seeds, index))
+    c_lin = float(problem.exact_cost(np.zeros(1, dtype=int), k_lin[None])[0])
+    if not np.isfinite(c_lin):
+        raise InputError(f"K_lin does not stabilise {task} from every state of the "
+                         f"condition's evaluation set")
+    starts = start_gains(config, tc, problem, tk, k_lin)
+    return TaskSetup(task=task, plant=plant, problem=problem, k_lin=k_lin, k_fd=k_fd, starts=starts,
+                     labels=labels, seeds=seeds, index=index, budget=budget, T=search.T,
+                     c_lin=c_lin, condition=cond, tc=tc)
+
+
+def run_method(setup: TaskSetup, spec: MethodSpec | None, choice: MethodChoice,
+               config: BenchmarkConfig) -> tuple[Runs, dict]:
+    """Every run of one method (``spec``; None: a plug-in that does not load, whose runs
+    fail with the reason) on a task: its runs and the settings it ran with."""
+    s_ = setup
+    if spec is None:
+        why = load_error(choice.name)
+        return failed_runs(choice.title, s_.starts, [why] * len(s_.starts), s_.labels,
+                           s_.seeds, s_.index, s_.problem), {"error": why}
+    s = method_settings(spec, choice, s_.T)
+    rngs = generators(s_.labels, s_.seeds, s_.index)
+    if spec.batched is not None:
+        res = batched_runs(spec, s_.problem, s_.starts, s_.budget, s, rngs)
+    else:
+        target = method_registry()[choice.name][0] if is_plug_in(choice.name) else None
+        res = protocol_runs(spec, s_.problem, s_.starts, s_.budget, s, rngs, s_.T, s_.task,
+                            streams(s_.labels, s_.seeds, s_.index), target=target,
+                            limits=Limits(config.time_limit_s,
+                                          int(config.memory_limit_gib * 2**30)),
+                            condition=config.condition)
+    return dataclasses.replace(res, method=choice.title, start=s_.labels, seed=s_.seeds,
+                               run=s_.index), to_dict(s)
+
+
 def run_benchmark(config: BenchmarkConfig, progress: Callable | None = None
                   ) -> BenchmarkResult:
     """Every task × method × start × seed × run; reports a :class:`Stage` per method."""
@@ -321,75 +410,26 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable | None = None
         progress(Stage(0, "start"))
     tasks = []
     for task in config.tasks:
-        tc = task_config(config, task)
-        plant = build_plant(tc)
-        A, B = linearize(plant)
-        tk, k_fd = resolve_task(tc, plant, A, B)
-        cond = condition_task(config.condition, task_card(task), plant, tk.x0, A, B)
-        k_lin = lqr_gain(cond.A, cond.B, tk.Q, tk.R, f"the {cond.model['kind']} model of {task}")
-        search = pendulum.search_for(tc.search, plant)
-        budget = config.budget or search.M * search.rollouts_per_iteration * search.T
-        model = plant_local_model(plant, A, B, safety=tc.verdict.safety)
-        labels = np.array([s for s in config.starts for _ in config.seeds
-                           for _ in range(config.runs)])
-        seeds = np.array([seed for _ in config.starts for seed in config.seeds
-                          for _ in range(config.runs)])
-        index = np.array([j for _ in config.starts for _ in config.seeds
-                          for j in range(config.runs)])
-        noise = config.condition.noise.scaled(task_card(task).noise_scale)
-        problem = Problem.shared(
-            plant, tk.Q, tk.R, cond.states, len(labels), model, threads=tc.threads,
-            verdict=tc.verdict, linear_model=(cond.A[None], cond.B[None]),
-            initial=cond.initial, sensor=noise.sensor, process=noise.process,
-            streams=None if config.condition.is_paper else streams(labels, seeds, index))
-
-        def exact(K: np.ndarray, problem=problem) -> np.ndarray:
-            return problem.exact_cost(np.zeros(len(K), dtype=int), K)
-
-        c_lin = float(exact(k_lin[None])[0])
-        if not np.isfinite(c_lin):
-            raise InputError(f"K_lin does not stabilise {task} from every state of the "
-                             f"condition's evaluation set")
-        optimum, _ = remembered_optimum(optimum_key(plant, problem, k_fd, tc.k_star_scales,
-                                                    False),
-                                        functools.partial(multistart, exact, k_fd,
-                                                          tc.k_star_scales))
-        starts = start_gains(config, tc, problem, tk, k_lin)
+        setup = prepare_task(config, task)
+        optimum, _ = remembered_optimum(optimum_key(setup.plant, setup.problem, setup.k_fd,
+                                                    setup.tc.k_star_scales, False),
+                                        functools.partial(multistart, setup.exact, setup.k_fd,
+                                                          setup.tc.k_star_scales))
         results, settings = [], {}
         for choice in config.methods:
-            spec = method_spec(choice.name)
-            if spec is None:  # a plug-in that does not load fails its own runs
-                why = load_error(choice.name)
-                results.append(failed_runs(choice.title, starts, [why] * len(starts),
-                                           labels, seeds, index, problem))
-                settings[choice.title] = {"error": why}
-                stage += 1
-                if progress is not None:
-                    progress(Stage(stage, f"{task} {choice.title}"))
-                continue
-            s = method_settings(spec, choice, search.T)
-            settings[choice.title] = to_dict(s)
-            rngs = generators(labels, seeds, index)
-            if spec.batched is not None:
-                res = batched_runs(spec, problem, starts, budget, s, rngs)
-            else:
-                target = method_registry()[choice.name][0] if is_plug_in(choice.name) else None
-                res = protocol_runs(spec, problem, starts, budget, s, rngs, search.T, task,
-                                    streams(labels, seeds, index), target=target,
-                                    limits=Limits(config.time_limit_s,
-                                                  int(config.memory_limit_gib * 2**30)),
-                                    condition=config.condition)
-            results.append(dataclasses.replace(res, method=choice.title, start=labels,
-                                               seed=seeds, run=index))
+            runs, settings[choice.title] = run_method(setup, method_spec(choice.name), choice,
+                                                      config)
+            results.append(runs)
             stage += 1
             if progress is not None:
                 progress(Stage(stage, f"{task} {choice.title}"))
         finals = np.concatenate([r.K_final for r in results])
         costs = np.concatenate([r.final_cost for r in results])
-        optimum = best_known(exact, optimum, finals, costs, "the final gain of run")
-        tasks.append(TaskResult(task=task, c_lin=c_lin, c_star=optimum.cost, k_lin=k_lin,
-                                k_star=optimum.K, k_star_start=optimum.start, budget=budget,
-                                T=search.T, states=cond.states, model=cond.model,
+        optimum = best_known(setup.exact, optimum, finals, costs, "the final gain of run")
+        tasks.append(TaskResult(task=task, c_lin=setup.c_lin, c_star=optimum.cost,
+                                k_lin=setup.k_lin, k_star=optimum.K,
+                                k_star_start=optimum.start, budget=setup.budget, T=setup.T,
+                                states=setup.condition.states, model=setup.condition.model,
                                 settings=settings, runs=results))
     return BenchmarkResult(config=config, tasks=tasks,
                            wall_time={"total_s": time.perf_counter() - t0})

@@ -53,10 +53,10 @@ def checked(K: Any, p: int, n: int) -> np.ndarray:
 
 
 MAX_REFUSALS = 100
-MAX_BATCH = 100_000
-"""The most gains a method may ask the cost of in one call."""
 """Requests beyond the budget after which a run fails (a method that ignores the end of
 its budget would otherwise ask forever)."""
+MAX_BATCH = 100_000
+"""The most gains a method may ask the cost of in one call."""
 
 Evaluate = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``evaluate(K: (b, p, n), x0: (b, n)) -> (b,)`` sampled costs over the horizon."""
