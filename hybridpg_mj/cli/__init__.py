@@ -35,20 +35,21 @@ AFTER: dict[str, tuple[str, str]] = {
     "plot": ("hybridpg_mj.cli.plot:register",
              "redraw the figures of a finished results directory"),
 }
-COMMANDS: dict[str, tuple[str, str]] = {
-    **TOOLS,
-    **{name: ("hybridpg_mj.cli.experiments:register", entry(name).help)
-       for name in EXPERIMENTS},
-    **AFTER,
-}
-"""Subcommand -> (``"module:function"`` that adds its parser, one-line help)."""
+def commands() -> dict[str, tuple[str, str]]:
+    """Subcommand -> (``"module:function"`` that adds its parser, one-line help): the tools,
+    every registered experiment (read now, so an entry registered at run time is a
+    command), then the sweep and the plot."""
+    return {**TOOLS,
+            **{name: ("hybridpg_mj.cli.experiments:register", entry(name).help)
+               for name in EXPERIMENTS},
+            **AFTER}
 
 
 def _command_of(argv: Sequence[str]) -> str | None:
     """The subcommand ``argv`` names (its first word that is not an option), or None."""
     for word in argv:
         if not word.startswith("-"):
-            return word if word in COMMANDS else None
+            return word if word in commands() else None
     return None
 
 
@@ -64,7 +65,7 @@ def build_parser(argv: Sequence[str] | None = None) -> Parser:
     parser.add_argument("--version", action="version", version=f"hybridpg {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     wanted = _command_of(argv) if argv is not None else None
-    for name, (target, help) in COMMANDS.items():
+    for name, (target, help) in commands().items():
         if argv is None or name == wanted:
             load(target)(sub, name, help)
         else:

@@ -16,7 +16,7 @@ def register(sub, name: str, help: str) -> None:
     p.add_argument("--check", metavar="METHOD", default=None,
                    help="run METHOD (a registered name, or the 'module:attr' of a "
                         "MethodSpec) on a small task twice and list every way it breaks "
-                        "the protocol (exit status 3 if any)")
+                        "the protocol (exit status 3 if any; default: list the methods)")
     p.set_defaults(func=cmd_methods)
 
 

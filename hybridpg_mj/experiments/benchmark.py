@@ -736,6 +736,8 @@ def sweep_rows(summary: dict) -> list[dict]:
 
 SPEC = Experiment(
     name="benchmark",
+    smoke={"tasks": ["cartpole-analytic"], "seeds": [0], "runs": 1, "budget": 9600,
+           "methods": [{"name": "zo"}, {"name": "random-search"}], "init_batch": 512},
     config_type=BenchmarkConfig, presets=CONFIG_PRESETS, run=run_benchmark,
     summarise=summary,
     out_name=lambda c: f"benchmark-{c.preset}"

@@ -147,7 +147,7 @@ def details(res: LandscapeResult) -> dict:
 
 
 SPEC = Experiment(
-    name="landscape",
+    name="landscape", smoke={"quick": True, "example": 1},
     config_type=LandscapeConfig, presets={"default": LandscapeConfig}, run=run_landscape,
     summarise=summary, out_name=lambda c: f"landscape-example{int(c.example)}",
     iterations=lambda c: 2,  # the landscape, then its extra checks (Stage)

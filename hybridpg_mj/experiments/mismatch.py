@@ -316,6 +316,9 @@ def summary(res: MismatchResult) -> dict:
 
 SPEC = Experiment(
     name="mismatch",
+    smoke={"plant": "cartpole-analytic", "runs": 1, "search": {"M": 1}, "init_batch": 512,
+           "parameters": ["pole_mass"], "factors": [0.8], "sysid_samples": [30],
+           "scan": [0.5, 1.0, 2.0]},
     config_type=MismatchConfig, presets=CONFIG_PRESETS, run=run_mismatch, summarise=summary,
     out_name=lambda c: f"mismatch-{plant_name(c)}-{identifier(c.preset, 'preset')}",
     iterations=iterations, shortcuts=(*PLANT_SHORTCUTS, *SEARCH_SHORTCUTS),

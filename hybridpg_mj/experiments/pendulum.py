@@ -459,6 +459,7 @@ def timing(res: PendulumResult) -> dict:
 
 SPEC = Experiment(
     name="pendulum",
+    smoke={"plant": "cartpole-analytic", "runs": 1, "search": {"M": 1}, "init_batch": 512},
     config_type=PendulumConfig, presets=CONFIG_PRESETS, run=run_pendulum, summarise=summary,
     out_name=lambda c: f"pendulum-{plant_name(c)}-{identifier(c.preset, 'preset')}",
     iterations=lambda c: c.search.M,

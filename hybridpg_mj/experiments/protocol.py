@@ -113,6 +113,9 @@ class Experiment:
     preflight: Callable[[Any], None] | None = None
     """``preflight(config)``: the checks that need more than the config (its plant's sizes
     and step), made before any work, in a run and in ``--print-config`` alike."""
+    smoke: Mapping[str, Any] = field(default_factory=dict)
+    """A config layer over the ``default`` preset that runs in seconds: the tests run every
+    registered experiment with it (tests/test_registry.py), so a new one needs no test."""
 
 
 @dataclass(frozen=True)

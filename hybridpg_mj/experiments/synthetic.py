@@ -445,6 +445,7 @@ def timing(res: SyntheticResult) -> dict:
 
 SPEC = Experiment(
     name="synthetic",
+    smoke={"runs": 1, "ells": [0.02, 0.05], "search": {"M": 1}},
     config_type=SyntheticConfig, presets=CONFIG_PRESETS, run=run_synthetic,
     summarise=summary, out_name=lambda c: f"synthetic-{identifier(c.preset, 'preset')}",
     iterations=lambda c: c.search.M, shortcuts=SEARCH_SHORTCUTS,

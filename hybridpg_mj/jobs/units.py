@@ -38,12 +38,15 @@ class Unit:
 def execute_unit(kind: str, config: dict, threads: int | None, cache: bool = True) -> dict:
     """Run one unit (in a worker) and return its JSON-ready record.
 
-    ``threads`` sets the rollout threads where the config leaves them to the machine (None);
-    the results do not depend on it.
+    ``threads`` sets the rollout threads where the config has them and leaves them to the
+    machine (None); the results do not depend on it.
     """
+    import dataclasses
+
     exp = experiments.load(kind)
     data = {k: v for k, v in config.items() if k != "experiment"}
-    if data.get("threads") is None and threads is not None:
+    has_threads = "threads" in {f.name for f in dataclasses.fields(exp.config_type)}
+    if has_threads and data.get("threads") is None and threads is not None:
         data["threads"] = threads
     cfg = from_dict(exp.config_type, data)
     t0 = time.perf_counter()
@@ -59,7 +62,8 @@ def execute_unit(kind: str, config: dict, threads: int | None, cache: bool = Tru
         error = f"{type(err).__name__}: {' '.join(str(err).split())}"[:300]
     return {"summary": summary, "error": error,
             "timing": {"wall_s": time.perf_counter() - t0, "samples": samples,
-                       "eval_samples": eval_samples, "threads": cfg.threads,
+                       "eval_samples": eval_samples,
+                       "threads": getattr(cfg, "threads", None),
                        "pid": os.getpid(), "host": os.uname().nodename}}
 
 

@@ -11,7 +11,7 @@ from hybridpg_mj.cli import build_parser, flags, main
 
 K = "[[-0.221, 13.316, -4.104, 9.524]]"  # a stabilising gain of cartpole
 TOOLS = ("linearize", "cost", "plants", "bench", "methods")
-METAVARS = {"N", "S", "X", "FILE", "JSON", "KEY=VALUE", "PLANT", "INTEGRATOR", "JOB"}
+METAVARS = {"N", "S", "X", "FILE", "JSON", "KEY=VALUE", "PLANT", "INTEGRATOR", "JOB", "METHOD"}
 
 
 def run(capsys, *argv):
