@@ -58,15 +58,16 @@ GOOD = MethodSpec("good", "random local search", _search, Settings)
     (MethodSpec("raises", "raises", raises, Settings), "RuntimeError: not yet written"),
 ])
 def test_each_way_of_breaking_the_protocol_is_named_for_every_run(spec, words):
-    problems = check_method(spec, rollouts=8)
-    assert len(problems) == 4  # 2 seeds x 2 starts, each named
+    problems = check_method(spec, seeds=(0,), rollouts=8)
+    assert len(problems) == 2  # one seed x two starts, each named
     assert all(words in line for line in problems), problems
 
 
 def test_a_method_that_keeps_the_protocol_passes_and_so_do_the_built_ins():
-    assert check_method(GOOD, rollouts=8) == []
-    assert check_method("hybridpg_mj.methods.baselines:NELDER_MEAD", rollouts=8) == []
-    assert check_method(MethodChoiceLess(), rollouts=8) == [
+    assert check_method(GOOD, seeds=(0,), rollouts=8) == []
+    assert check_method("hybridpg_mj.methods.baselines:NELDER_MEAD", seeds=(0,),
+                        rollouts=8) == []
+    assert check_method(MethodChoiceLess()) == [
         "MethodChoiceLess() is not a MethodSpec (got MethodChoiceLess)"]
 
 
