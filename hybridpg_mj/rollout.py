@@ -233,6 +233,9 @@ class ClosedLoop:
         Only the chosen rows are touched: their numbers are gathered into arrays of their
         own for the call (so a call on a few rows of a large loop costs what those rows
         cost) and written back at its end.
+
+        (One loop on purpose: it is the engine's hot path, and the native feedback repeats
+        its arithmetic in this order, :mod:`~hybridpg_mj.plants.native_callback`.)
         """
         b, n, p = self.b, self.n, self.p
         sel = (np.arange(b, dtype=np.int32) if rows is None

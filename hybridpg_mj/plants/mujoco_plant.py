@@ -341,6 +341,10 @@ class MujocoSimulator(Simulator):
         return self._errors | (self._warning_count() > self._warnings0)
 
 
+_ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+"""The joint types that can be state coordinates (hinge first)."""
+
+
 class MujocoPlant(Plant):
     """A MuJoCo model as a plant: state ``[qpos − qpos_eq, qvel]`` of ``joints``, input
     ``ctrl − ctrl_eq`` of ``actuators``.
@@ -374,8 +378,8 @@ class MujocoPlant(Plant):
         integrator: str | None = None,
         edit=None,
     ):
-        # (about 100 lines, top to bottom: every check of a user's MJCF names what is wrong
-        # in one line, in the order the model is read)
+        # top to bottom, in the order the model is read: every check of a user's MJCF names
+        # what is wrong in one line
         self.name = name
         self.path = Path(path)
         self.model_sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest() \
@@ -385,8 +389,24 @@ class MujocoPlant(Plant):
         # a simulation whose accelerations blow up keeps its non-finite state (the engine's
         # bound finds it) instead of being reset to qpos0 and going on as if nothing happened
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
-        where = str(self.path.name)
         self.notices: list[str] = []
+        where = str(self.path.name)
+        self._set_integration(dt, integrator, where)
+        if edit is not None:
+            edit(m)
+        self._check_actuation(frame_skip, where)
+        jids, aids = self._state_and_input(joints, actuators, where)
+        self.dt = float(m.opt.timestep) * self.frame_skip
+        self._set_equilibrium(keyframe, where)
+        lo, hi = self._input_box(aids)
+        if np.isfinite(lo).any() or np.isfinite(hi).any():
+            self.input_limits = (lo, hi)
+        self._cache: dict[tuple[int, int], MujocoSimulator] = {}
+
+    def _set_integration(self, dt: float | None, integrator: str | None, where: str) -> None:
+        """The physics step and the integrator (RK4, which mjd_transitionFD does not
+        support, becomes Euler or ``integrator``, with a notice)."""
+        m = self.model
         if dt is not None:
             m.opt.timestep = dt
         if integrator is not None and integrator not in INTEGRATORS:
@@ -400,8 +420,11 @@ class MujocoPlant(Plant):
             m.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{chosen.upper()}")
         elif integrator is not None:
             m.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
-        if edit is not None:
-            edit(m)
+
+    def _check_actuation(self, frame_skip: int, where: str) -> None:
+        """An actuator without activation states, a frame skip in range, and only hinge and
+        slide joints."""
+        m = self.model
         if m.nu == 0:
             raise InputError(f"{where}: the model has no actuator: nothing can control it")
         if m.na:
@@ -410,12 +433,16 @@ class MujocoPlant(Plant):
         if not 1 <= int(frame_skip) <= 1000:
             raise InputError(f"frame_skip must be in [1, 1000], got {frame_skip}")
         self.frame_skip = int(frame_skip)
-        one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         for i in range(m.njnt):
-            if int(m.jnt_type[i]) not in one_dof:
+            if int(m.jnt_type[i]) not in _ONE_DOF:
                 kind = mujoco.mjtJoint(m.jnt_type[i]).name[6:].lower()
                 raise InputError(f"{where}: joint {_name(m, 'joint', i)!r} is a {kind} joint; "
                                  f"only hinge and slide joints can be state coordinates")
+
+    def _state_and_input(self, joints, actuators, where: str) -> tuple[list[int], list[int]]:
+        """The state's joints (covering every degree of freedom) and the input's actuators,
+        looked up by name: their ids, and the plant's sizes and index arrays."""
+        m = self.model
         jids = (list(range(m.njnt)) if joints is None
                 else _lookup(m, "joint", joints, where))
         self.joints = tuple(_name(m, "joint", j) for j in jids)
@@ -431,13 +458,17 @@ class MujocoPlant(Plant):
         self.ctrl_ids = np.array(aids, dtype=int)
         self.qpos_ids = np.array([m.jnt_qposadr[j] for j in jids], dtype=int)
         self.qvel_ids = np.array([m.jnt_dofadr[j] for j in jids], dtype=int)
-        self.joint_types = tuple("hinge" if int(m.jnt_type[j]) == one_dof[0] else "slide"
+        self.joint_types = tuple("hinge" if int(m.jnt_type[j]) == _ONE_DOF[0] else "slide"
                                  for j in jids)
         self.nq = len(jids)
         self.n = 2 * self.nq
         self.p = len(aids)
-        self.dt = float(m.opt.timestep) * self.frame_skip
-        # the equilibrium
+        return jids, aids
+
+    def _set_equilibrium(self, keyframe: str | None, where: str) -> None:
+        """The equilibrium ``qpos_eq``, ``ctrl_eq``, sought from ``keyframe``, the model's
+        :data:`EQUILIBRIUM_KEY` keyframe, or ``qpos0``."""
+        m = self.model
         guess = m.qpos0.copy()
         if keyframe is not None or any(m.key(k).name == EQUILIBRIUM_KEY for k in range(m.nkey)):
             key = keyframe or EQUILIBRIUM_KEY
@@ -458,7 +489,11 @@ class MujocoPlant(Plant):
         self.ctrl_eq[self.ctrl_ids] = ctrl_eq
         self.u_eq = ctrl_eq
         self.equilibrium_shift = shift
-        # the box of applied inputs, in deviation coordinates
+
+    def _input_box(self, aids: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)``: the box of applied inputs in deviation coordinates (the control
+        range, and a motor's force range; ±inf where there is none)."""
+        m = self.model
         lo, hi = np.full(self.p, -np.inf), np.full(self.p, np.inf)
         for k, a in enumerate(aids):
             if m.actuator_ctrllimited[a]:
@@ -470,10 +505,7 @@ class MujocoPlant(Plant):
             if m.actuator_forcelimited[a] and simple:  # force = gain * ctrl (a motor)
                 f_lo, f_hi = np.sort(np.array(m.actuator_forcerange[a]) / gain)
                 lo[k], hi[k] = max(lo[k], f_lo), min(hi[k], f_hi)
-        lo, hi = lo - ctrl_eq, hi - ctrl_eq
-        if np.isfinite(lo).any() or np.isfinite(hi).any():
-            self.input_limits = (lo, hi)
-        self._cache: dict[tuple[int, int], MujocoSimulator] = {}
+        return lo - self.u_eq, hi - self.u_eq
 
     def state_names(self) -> list[str]:
         units = {"hinge": ("rad", "rad/s"), "slide": ("m", "m/s")}
