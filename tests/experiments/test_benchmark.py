@@ -202,3 +202,18 @@ def test_a_task_with_little_to_gain_gets_a_notice():
     [line] = pendulum.SPEC.result_notices(s)
     assert "m.xml under condition spread" in line and "task.condition.initial.spread" in line
     assert pendulum.SPEC.result_notices({**s, "available_improvement": 0.03}) == []
+
+
+def test_repeats_under_the_paper_condition_give_the_same_reports_at_r_times_the_samples():
+    """Under one x0 and no noise every rollout of a gain is the same, so a baseline whose
+    evaluations average r rollouts makes the same moves, each charged r times."""
+    res = benchmark.run_benchmark(_config(
+        tasks=["cartpole-analytic"], seeds=[0], starts=["k_lin"], budget=40 * 600,
+        methods=[{"name": "nelder-mead"},
+                 {"name": "nelder-mead", "settings": {"repeats": 2}, "label": "nm2"}]))
+    one, two = res.tasks[0].runs
+    s1, s2 = one.samples[0], two.samples[0]
+    assert len(s2) > 5 and s2[-1] <= 40 * 600
+    matched = {int(s): c for s, c in zip(s1, one.cost[0], strict=True)}
+    for s, c in zip(s2[:-1], two.cost[0][:-1], strict=True):  # the last: the final report
+        assert matched[int(s) // 2] == c
