@@ -81,6 +81,19 @@ def test_every_import_follows_the_arrows():
     assert wrong == []
 
 
+def test_no_recorder_or_report_simulates():
+    """A recording and a report show what the result holds: they import no engine, search
+    or linearisation (a recording that animates gains asks the experiment's room,
+    ``experiments.pendulum.showcase``, for the trajectories; the verdict's outcome names
+    are vocabulary)."""
+    simulating = ("hybridpg_mj.rollout", "hybridpg_mj.search", "hybridpg_mj.control",
+                  "hybridpg_mj.bench")
+    wrong = [f"{name} imports {t}" for name, path in modules().items()
+             if room(name) in ("record", "report") for t in imports(path)
+             if t.startswith(simulating)]
+    assert wrong == []
+
+
 def test_no_cycles():
     graph = {name: {t for t in imports(path) if t != name} for name, path in modules().items()}
     # a package's __init__ importing its own submodules is how lazy registries hand names on

@@ -432,6 +432,30 @@ def final_windows(plant: Plant, config: PendulumConfig, tk: Task,
                         np.where(bad[:, None], np.inf, fw.ratio))
 
 
+def median_run(cost: np.ndarray, sel: np.ndarray) -> int:
+    """Index of the run whose final cost is the median of the selected runs (inf last)."""
+    idx = np.flatnonzero(sel)
+    order = idx[np.argsort(cost[idx], kind="stable")]
+    return int(order[(len(order) - 1) // 2])
+
+
+def showcase(res: PendulumResult, steps: int) -> tuple[Plant, list[str], np.ndarray,
+                                                        np.ndarray]:
+    """What a recording animates: ``K_lin`` and the final gain of each method's median
+    run, each rolled out from the task's ``x0`` for ``steps`` steps (noise-free).  Returns
+    ``(plant, labels, X (k, steps + 1, n), U (k, steps + 1, p))``."""
+    from hybridpg_mj.rollout import evaluate
+
+    sr, labels = res.search, np.array(res.methods)
+    gains = {"lqr": res.k_lin}
+    for method in dict.fromkeys(res.methods):
+        gains[method] = sr.K[median_run(sr.cost[:, -1], labels == method), -1]
+    plant = build_plant(res.config)
+    roll = evaluate(plant, np.stack(list(gains.values())), res.task.x0, steps, res.task.Q,
+                    res.task.R, trajectories=True)
+    return plant, list(gains), roll.X, roll.U
+
+
 def provenance_record(res: PendulumResult) -> dict:
     """``provenance.json``: what the run derived (plant, linear model, optimiser) and the
     versions."""

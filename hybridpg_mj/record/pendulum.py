@@ -34,18 +34,10 @@ from hybridpg_mj.plants import make_plant
 from hybridpg_mj.record.common import finite_or_nan, outcome_of, send_series
 from hybridpg_mj.record.live import LiveRecorder
 from hybridpg_mj.record.sinks import RerunSinks, TeeStream
-from hybridpg_mj.rollout import evaluate
 
 METHODS = ("hybrid", "model_free")
 METHOD_COLOURS = {"hybrid": [0, 114, 178], "model_free": [240, 228, 66]}  # blue, yellow
 ANIMATION_STEPS = 400  # 20 s at tau = 0.05 s
-
-
-def median_run(cost: np.ndarray, sel: np.ndarray) -> int:
-    """Index of the run whose final cost is the median of the selected runs (inf last)."""
-    idx = np.flatnonzero(sel)
-    order = idx[np.argsort(cost[idx], kind="stable")]
-    return int(order[(len(order) - 1) // 2])
 
 
 def blueprint(methods: tuple[str, ...] = METHODS) -> rrb.Blueprint:
@@ -179,22 +171,15 @@ def _log_summary(rec: TeeStream, res) -> None:
 
 
 def _log_animation(rec: TeeStream, res) -> None:
-    from hybridpg_mj.experiments.pendulum import build_plant
+    """The showcase's trajectories (:func:`~hybridpg_mj.experiments.pendulum.showcase`,
+    simulated in the experiments' room), drawn side by side."""
+    from hybridpg_mj.experiments.pendulum import showcase
 
-    cfg = res.config
-    sr = res.search
-    labels = np.array(res.methods)
-    gains = {"lqr": res.k_lin}
-    for method in dict.fromkeys(res.methods):
-        gains[method] = sr.K[median_run(sr.cost[:, -1], labels == method), -1]
-    plant = build_plant(cfg)
-    K = np.stack(list(gains.values()))
-    roll = evaluate(plant, K, res.task.x0, ANIMATION_STEPS, res.task.Q, res.task.R,
-                    trajectories=True)
+    plant, labels, X, U = showcase(res, ANIMATION_STEPS)
     view = view_model(plant)
     spacing = 1.5 * view.extent
-    for k, label in enumerate(gains):
-        _log_bodies(rec, label, view, roll.X[k], roll.U[k], plant, offset=spacing * k)
+    for k, label in enumerate(labels):
+        _log_bodies(rec, label, view, X[k], U[k], plant, offset=spacing * k)
 
 
 class ViewModel:
