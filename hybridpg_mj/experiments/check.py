@@ -2,11 +2,12 @@
 ``check_env`` is for an environment (``hybridpg methods --check NAME``).
 
 It runs the method on a small benchmark task the way the leaderboard does — every sample
-counted at the engine, every reported gain judged afterwards — twice with the same seeds,
-and names every way the method breaks the protocol (:mod:`hybridpg_mj.methods.protocol`):
-a run that raises, reports a gain of the wrong shape or a non-finite one, overruns its
-budget, or reports out of order, and two calls with the same seeds that differ.  It says
-nothing about how good the method is: that is the leaderboard's job.
+counted at the engine (a method cannot overrun its budget: the oracle refuses), every
+reported gain judged afterwards — twice with the same seeds, and names every way the
+method breaks the protocol (:mod:`hybridpg_mj.methods.protocol`): a run that raises,
+reports a gain of the wrong shape or a non-finite one, asks on past its budget, or (run
+isolated) hangs, dies or runs out of memory, and two calls with the same seeds that
+differ.  It says nothing about how good the method is: that is the leaderboard's job.
 """
 
 from __future__ import annotations
@@ -65,13 +66,8 @@ def check_method(method: MethodSpec | str, *, task: str = CHECK_TASK,
         if first.error[i]:
             problems.append(f"{run}: {first.error[i]}")
             continue
-        samples = np.asarray(first.samples[i])
-        if first.used[i] > budget:
-            problems.append(f"{run}: used {first.used[i]:,} samples of a {budget:,} budget")
-        if samples[0] != 0 or np.any(np.diff(samples) < 0):
-            problems.append(f"{run}: its reports are not in the order of the samples spent")
         same = (np.array_equal(first.K_final[i], again.K_final[i])
-                and np.array_equal(samples, again.samples[i])
+                and np.array_equal(first.samples[i], again.samples[i])
                 and np.array_equal(first.cost[i], again.cost[i]))
         if not same:
             problems.append(f"{run}: a second call with the same seed gave other numbers "

@@ -231,9 +231,10 @@ def sample_box_gains(
         A, B = problem.model.A[0], problem.model.B[0]
         stable = np.abs(np.linalg.eigvals(A[None] - B[None] @ K)).max(axis=1) < 1
         idx = np.flatnonzero(stable)
+        chunk = max(8, 2 * (count - accepted))  # doubled after each chunk: few calls
         while idx.size:
-            take = idx if judge_all else idx[:max(4, 2 * (count - accepted))]
-            idx = idx[take.size:]
+            take = idx if judge_all else idx[:chunk]
+            idx, chunk = idx[take.size:], 2 * chunk
             ok = problem.judge(np.zeros(take.size, dtype=int), K[take]).outcome == "converged"
             found.append(K[take[ok]])
             accepted += int(ok.sum())

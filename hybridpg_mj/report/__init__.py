@@ -31,7 +31,12 @@ class SweepFace:
 
 
 def sweep_face(name: str) -> SweepFace:
-    """The :class:`SweepFace` of experiment ``name``."""
+    """The :class:`SweepFace` of experiment ``name`` (the default for one that is not
+    registered any more: a sweep directory outlives the code that wrote it)."""
+    from hybridpg_mj.experiments import EXPERIMENTS
+
+    if name not in EXPERIMENTS:
+        return SweepFace()
     return getattr(load(name), "SWEEP", None) or SweepFace()
 
 

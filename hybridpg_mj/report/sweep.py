@@ -66,6 +66,9 @@ def cell_metrics(kind: str, summary: dict | None) -> dict[str, tuple[float, floa
     out = {}
     for m in METHODS:
         mine = [r for r in rows if r["method"] == m]
+        if not mine:  # the point has no row of this method
+            out[m] = (math.nan, math.nan)
+            continue
         rate = float(np.mean([r["stabilised_rate"] for r in mine]))
         samples = float(np.median([math.inf if r.get(key) is None else r[key]
                                    for r in mine]))
@@ -243,17 +246,11 @@ def boards(summary: dict) -> str:
     by: dict[str, list[dict]] = {}
     for p in summary["points"]:
         kind = p.get("kind")
-        if isinstance(kind, str) and p.get("summary") and kind in _kinds():
+        if isinstance(kind, str) and p.get("summary"):
             by.setdefault(kind, []).append(p["summary"])
     parts = [report.sweep_face(k).board(sums) for k, sums in by.items()
              if report.sweep_face(k).board is not None]
     return "\n\n".join(part for part in parts if part)
-
-
-def _kinds() -> set[str]:
-    from hybridpg_mj import experiments
-
-    return set(experiments.EXPERIMENTS.names())
 
 
 # ----------------------------------------------------------------------- figures per grid axis
