@@ -217,3 +217,22 @@ def test_repeats_under_the_paper_condition_give_the_same_reports_at_r_times_the_
     matched = {int(s): c for s, c in zip(s1, one.cost[0], strict=True)}
     for s, c in zip(s2[:-1], two.cost[0][:-1], strict=True):  # the last: the final report
         assert matched[int(s) // 2] == c
+
+
+def test_under_spread_the_spread_of_one_rollouts_cost_dwarfs_what_there_is_to_gain():
+    """Why a search that compares single rollouts (or means of 8) ranks luck under
+    ``spread``: on the cart-pole the sampled cost of K_lin varies over x0 ~ D by far more
+    than the 4.9 % of C(K_lin) there is to gain (53 % and 19 % for a mean of 8 on 400
+    draws), while the two-point estimator's ±U pairs share their x0."""
+    from hybridpg_mj.config import from_dict
+
+    cfg = from_dict(benchmark.BenchmarkConfig, {"tasks": ["cartpole"], "seeds": [0],
+                                                "runs": 1, "condition": "spread",
+                                                "starts": ["k_lin"]})
+    setup = benchmark.prepare_task(cfg, "cartpole")
+    d = setup.problem.draws(0, np.random.default_rng(0), 64, setup.T)
+    K = np.repeat(setup.k_lin[None], 64, axis=0)
+    c = setup.problem.rollouts(np.zeros(64, dtype=int), K, d.x0, setup.T, None).truncated
+    available = 0.049
+    assert c.std() / c.mean() > 5 * available
+    assert c.std() / np.sqrt(8) / c.mean() > 2 * available
