@@ -115,7 +115,8 @@ class TaskSpec:
             raise ValueError(str(err)) from None
         noise = cond.noise.scaled(c.noise_scale)
         return cls(card=card, plant=plant, x0=x0,
-                   Q=np.diag(c.q or (1.0,) * plant.n), R=np.diag(c.r or (1.0,) * plant.p),
+                   Q=np.diag(c.weights(plant.n, plant.p)[0]),
+                   R=np.diag(c.weights(plant.n, plant.p)[1]),
                    T=int(T), bound=VerdictConfig().bound, initial=initial,
                    sensor=noise.sensor, process=noise.process,
                    action_limit=c.action_limit)

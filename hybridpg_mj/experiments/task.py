@@ -176,8 +176,9 @@ def resolve_task(config, plant: Plant, A: np.ndarray, B: np.ndarray
     card, t = plant_card(config), config.task
     x0 = t.x0 if t.x0 is not None else (card.x0 if card.x0 is not None
                                         else default_x0(plant))
-    q = t.q if t.q is not None else (card.q or (1.0,) * plant.n)
-    r = t.r if t.r is not None else (card.r or (1.0,) * plant.p)
+    card_q, card_r = card.weights(plant.n, plant.p)
+    q = t.q if t.q is not None else card_q
+    r = t.r if t.r is not None else card_r
     name = config.model or config.plant
     for key, v, k in (("x0", x0, plant.n), ("q", q, plant.n), ("r", r, plant.p)):
         if len(v) != k:

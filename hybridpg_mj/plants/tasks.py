@@ -126,6 +126,11 @@ class TaskCard:
     whose actuator does not saturate (the rollout engine does not clip at it; ``None``:
     the actuator's own limits, or an unbounded box)."""
 
+    def weights(self, n: int, p: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The diagonals of Q ``(n,)`` and R ``(p,)``: the card's, or ones."""
+        return (tuple(self.q) if self.q is not None else (1.0,) * n,
+                tuple(self.r) if self.r is not None else (1.0,) * p)
+
     def default_spread(self, x0) -> tuple[float, ...]:
         """:attr:`spread`, or a quarter of ``max(|x0_i|, 0.1)`` per state."""
         if self.spread is not None:

@@ -141,7 +141,7 @@ def test_noisy_rollouts_equal_a_plain_loop_on_a_frame_skip_card(process):
 
     card = task("double-cartpole")
     plant = card.build()
-    Qd, Rd = np.diag(card.q or [1.0] * plant.n), np.diag(card.r or [1.0] * plant.p)
+    Qd, Rd = (np.diag(w) for w in card.weights(plant.n, plant.p))
     K = lqr(*linearize(plant), Qd, Rd).K
     assert plant.frame_skip == 5
     rng = np.random.default_rng(4)
