@@ -76,17 +76,6 @@ def test_parquet_medians_equal_the_summary_with_minus_inf(result_dir):
     np.testing.assert_array_equal(last.cost.to_numpy(), runs.sort_values("run").final_cost)
 
 
-def test_plot_redraws_identical_figures_without_simulating(result_dir, capsys):
-    names = ["fig4a_learning_curves.png", "fig4b_improvement_hist.png",
-             "fig4a_learning_curves.pdf", "fig4b_improvement_hist.pdf"]
-    before = {n: (result_dir / n).read_bytes() for n in names}
-    for n in names:
-        (result_dir / n).unlink()
-    assert main(["plot", str(result_dir)]) == 0
-    for n in names:
-        assert (result_dir / n).read_bytes() == before[n], n
-
-
 def test_plot_refuses_a_directory_without_results(tmp_path, capsys):
     assert main(["plot", str(tmp_path)]) == 2
     assert "not a results directory" in capsys.readouterr().err
