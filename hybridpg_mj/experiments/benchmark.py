@@ -81,7 +81,7 @@ from hybridpg_mj.methods.protocol import MethodSpec
 from hybridpg_mj.methods.runs import ERROR, Runs, batched_runs, protocol_runs
 from hybridpg_mj.plants import TASKS
 from hybridpg_mj.plants import task as task_card
-from hybridpg_mj.plants.tasks import task_dims
+from hybridpg_mj.plants.tasks import card_overrides, task_dims
 from hybridpg_mj.search import Problem
 from hybridpg_mj.search.reference import best_known, multistart
 from hybridpg_mj.verdict import OUTCOMES, VerdictConfig, plant_local_model
@@ -282,11 +282,17 @@ def task_config(config: BenchmarkConfig, task: str) -> pendulum.PendulumConfig:
     return build_config(pendulum.SPEC, "default", [layer])
 
 
-def method_settings(spec: MethodSpec, choice: MethodChoice, T: int) -> Any:
-    """The settings of ``choice``: its preset with the user's overrides, the same on every
-    card (a built-in search gets the task's horizon ``T``)."""
+def method_settings(spec: MethodSpec, choice: MethodChoice, T: int, task: str) -> Any:
+    """The settings of ``choice`` on ``task``: its preset with the user's overrides.  A
+    built-in search also gets the task's horizon ``T`` and, in its own ``default`` preset,
+    the card's documented settings for its search preset beneath the user's (as ``hybridpg
+    pendulum`` does; only ``gym-inverted-double-pendulum`` has any).  Every other method
+    runs the same on every card."""
     overrides = dict(choice.settings)
     if spec.batched is not None:
+        if spec.card_preset is not None and choice.preset == "default" and task in TASKS:
+            card = card_overrides(TASKS[task], spec.card_preset).get("search", {})
+            overrides = {**card, **overrides}
         overrides.setdefault("T", T)
         overrides.pop("horizon_s", None)
     return spec.settings(choice.preset, overrides)
@@ -307,7 +313,7 @@ def preflight(config: BenchmarkConfig) -> None:
         for i, choice in enumerate(config.methods):
             spec = method_spec(choice.name)
             if spec is not None and spec.batched is not None:
-                check_search(method_settings(spec, choice, T), n, p, dt,
+                check_search(method_settings(spec, choice, T, task), n, p, dt,
                              f"methods[{i}].settings", f"method {choice.title} on {task}: ")
 
 
@@ -385,7 +391,7 @@ def run_method(setup: TaskSetup, spec: MethodSpec | None, choice: MethodChoice,
         why = load_error(choice.name)
         return failed_runs(choice.title, s_.starts, [why] * len(s_.starts), s_.labels,
                            s_.seeds, s_.index, s_.problem), {"error": why}
-    s = method_settings(spec, choice, s_.T)
+    s = method_settings(spec, choice, s_.T, s_.task)
     rngs = generators(s_.labels, s_.seeds, s_.index)
     if spec.batched is not None:
         res = batched_runs(spec, s_.problem, s_.starts, s_.budget, s, rngs)

@@ -55,7 +55,7 @@ def check_method(method: MethodSpec | str, *, task: str = CHECK_TASK,
     config = from_dict(BenchmarkConfig, {"tasks": [task], "seeds": list(seeds), "runs": 1})
     setup = prepare_task(config, task)
     try:
-        settings = method_settings(spec, MethodChoice(spec.name), setup.T)
+        settings = method_settings(spec, MethodChoice(spec.name), setup.T, task)
     except InputError as err:
         return [f"its default settings are refused: {err}"]
     budget = rollouts * setup.T

@@ -270,7 +270,51 @@ def sweep_board(summaries: list[dict]) -> str:
                   "runs that reached 50 / 90 / 98 % of the available improvement · IQM of "
                   "the final progress (clipped to [−1, 1]) [95 %, stratified bootstrap]",
                   pivot(rows, reach_cell)]
+        by[condition] = rows
+    if len(by) > 1:
+        parts += ["## The conditions side by side",
+                  f"pooled over the tasks of each condition ({'; '.join(_tasks_of(summaries))}):"
+                  " runs stabilised · runs that reached 50/90/98 % of each task's available "
+                  "improvement, of N runs", side_by_side(by)]
     return "\n\n".join(parts)
+
+
+def _tasks_of(summaries: list[dict]) -> list[str]:
+    out: dict[str, set[str]] = {}
+    for s in summaries:
+        out.setdefault(s["condition"]["name"], set()).update(s["tasks"])
+    return [f"`{c}`: {', '.join(sorted(t))}" for c, t in out.items()]
+
+
+def _counts(rows: list[dict]) -> str:
+    runs = sum(r["runs"] for r in rows)
+
+    def total(key: str) -> int:
+        return sum(round(r[key] * r["runs"]) for r in rows)
+
+    return (f"{total('stabilised_rate')} · {total('reached_50pct_rate')}/"
+            f"{total('reached_90pct_rate')}/{total('reached_98pct_rate')} of {runs}")
+
+
+def side_by_side(by: dict[str, list[dict]]) -> str:
+    """A table per start: a row per method, a column per condition, each cell the pooled
+    counts of :func:`_counts` (``by``: condition -> its leaderboard rows)."""
+    starts = list(dict.fromkeys(r["start"] for rows in by.values() for r in rows))
+    out = []
+    for start in starts:
+        methods = list(dict.fromkeys(r["method"] for rows in by.values() for r in rows
+                                     if r["start"] == start))
+        lines = [f"start `{start}`", "",
+                 "| method | " + " | ".join(f"`{c}`" for c in by) + " |",
+                 "|---|" + "---|" * len(by)]
+        for m in methods:
+            cells = []
+            for rows in by.values():
+                mine = [r for r in rows if (r["method"], r["start"]) == (m, start)]
+                cells.append(_counts(mine) if mine else "—")
+            lines.append(f"| {md_cell(m)} | " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out)
 
 
 def pooled(rows: list[dict]) -> str:

@@ -236,3 +236,21 @@ def test_under_spread_the_spread_of_one_rollouts_cost_dwarfs_what_there_is_to_ga
     available = 0.049
     assert c.std() / c.mean() > 5 * available
     assert c.std() / np.sqrt(8) / c.mean() > 2 * available
+
+
+@pytest.mark.parametrize("card", sorted(__import__("hybridpg_mj.plants", fromlist=["TASKS"])
+                                        .TASKS))
+def test_the_built_in_search_gets_the_settings_hybridpg_pendulum_gives_it_on_every_card(card):
+    """The leaderboard's zo is hybridpg pendulum's default search on the card (the card's
+    documented settings included: gym-inverted-double-pendulum's eta and J), its horizon T
+    the task's."""
+    import dataclasses
+
+    from hybridpg_mj.methods import load
+
+    config = _config(tasks=[card])
+    tc = benchmark.task_config(config, card)
+    mine = benchmark.method_settings(load("zo"), benchmark.MethodChoice("zo"), 600, card)
+    assert mine.T == 600 and mine.horizon_s is None
+    theirs = dataclasses.replace(tc.search, T=600, horizon_s=None)
+    assert mine == theirs
