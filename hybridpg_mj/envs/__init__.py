@@ -164,17 +164,21 @@ MAX_X0 = 1e3
 """The largest ``|x0_i|`` a reset accepts (as the experiments' ``task.x0``)."""
 
 
+def _reals(value, what: str) -> np.ndarray:
+    """``value`` as float64 (a copy), or a ``ValueError``: ``what``, and what it got."""
+    try:
+        if np.iscomplexobj(value):
+            raise TypeError("complex")
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}, got {type(value).__name__}") from None
+
+
 def checked_x0(x0, n: int, copies: int | None = None) -> np.ndarray:
     """``options["x0"]`` as floats ``(n,)`` (or ``(copies, n)`` for a vector env, where an
     ``(n,)`` state is every copy's): a ``ValueError`` naming it otherwise (no broadcasting
     of a shorter state, nothing non-finite, nothing beyond :data:`MAX_X0`)."""
-    try:
-        if np.iscomplexobj(x0):
-            raise TypeError("complex")
-        x = np.array(x0, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"options['x0'] must be an array of {n} real numbers, got "
-                         f"{type(x0).__name__}") from None
+    x = _reals(x0, f"options['x0'] must be an array of {n} real numbers")
     shapes = [(n,)] + ([(copies, n)] if copies is not None else [])
     if x.shape not in shapes:
         raise ValueError(f"options['x0'] must have shape {' or '.join(map(str, shapes))} "
@@ -192,13 +196,7 @@ def checked_action(action, shape: tuple[int, ...]) -> np.ndarray:
     shape and dtype otherwise (``None``, strings, NaN and ±inf are refused)."""
     if action is None:
         raise ValueError(f"the action is None; expected float64 of shape {shape}")
-    try:
-        if np.iscomplexobj(action):
-            raise TypeError("complex")
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"the action must be real numbers of shape {shape}, got "
-                         f"{type(action).__name__}") from None
+    a = _reals(action, f"the action must be real numbers of shape {shape}")
     if a.shape != shape:
         raise ValueError(f"the action must have shape {shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
