@@ -442,7 +442,14 @@ def test_the_sweep_leaderboard_keeps_each_condition_apart(board):
     assert " 25 % ·" not in paper and paper.count(" 100 % ·") + paper.count(" 0 % ·") >= 8
     assert spread.count(" 25 % ·") == 8
     # pooled over the two tasks: counts of runs, here 2 per method and start
+    spread, side = spread.split("## The conditions side by side")
     assert "| zo-natural | k_lin | " in spread and spread.count(" | 0/2 |") >= 4
+    # and the two side by side: a column per condition, the same counts as each section's
+    assert "| method | `paper` | `spread` |" in side
+    for line in side.splitlines():
+        if line.startswith("| zo-natural |"):
+            cells = [c.strip() for c in line.strip("|").split("|")[1:]]
+            assert len(cells) == 2 and all(c.endswith(" of 2") for c in cells)
 
 
 @pytest.mark.ray
