@@ -33,7 +33,8 @@ def _config(condition: str = "paper", **kw) -> benchmark.BenchmarkConfig:
     return from_dict(benchmark.BenchmarkConfig, {**base, **kw})
 
 
-@pytest.mark.parametrize("condition", ["paper", "spread+noisy"])
+@pytest.mark.parametrize("condition", [
+    "paper", pytest.param("spread+noisy", marks=pytest.mark.slow)])  # slow: 15 s
 def test_built_in_numbers_equal_the_pendulum_experiment(condition):
     pc = build_config(pendulum.SPEC, "default", [{
         "plant": "cartpole", "runs": 1, "seeds": [0, 3], "search": {"M": 3},
