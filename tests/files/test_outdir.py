@@ -187,14 +187,16 @@ def importing_numpy(proc: subprocess.Popen) -> bool:
     (signal.SIGTERM, "computing", 143, "hybridpg: terminated"),
 ])
 def test_a_signal_gives_one_line_and_writes_nothing(tmp_path, sig, when, status, line):
-    proc = subprocess.Popen([*PENDULUM, "--out", str(tmp_path / "res")],
+    """While it imports, or once it computes (its partial directory is there; K* computed
+    afresh, so the run is seconds from its end whatever the machine's speed)."""
+    proc = subprocess.Popen([*PENDULUM, "--no-cache", "--out", str(tmp_path / "res")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if when == "imports" and Path("/proc/self/maps").exists():
         end = time.monotonic() + 30
         while not importing_numpy(proc) and time.monotonic() < end and proc.poll() is None:
             time.sleep(0.001)
     else:
-        time.sleep(2.0)
+        wait_for(".res.partial-*", tmp_path, proc)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
     assert (proc.returncode, out, err) == (status, "", line + "\n")
