@@ -114,9 +114,8 @@ class TaskSpec:
         except Exception as err:  # an InputError naming the spread
             raise ValueError(str(err)) from None
         noise = cond.noise.scaled(c.noise_scale)
-        return cls(card=card, plant=plant, x0=x0,
-                   Q=np.diag(c.weights(plant.n, plant.p)[0]),
-                   R=np.diag(c.weights(plant.n, plant.p)[1]),
+        q, r = c.weights(plant.n, plant.p)
+        return cls(card=card, plant=plant, x0=x0, Q=np.diag(q), R=np.diag(r),
                    T=int(T), bound=VerdictConfig().bound, initial=initial,
                    sensor=noise.sensor, process=noise.process,
                    action_limit=c.action_limit)

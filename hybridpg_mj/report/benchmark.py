@@ -286,14 +286,20 @@ def _tasks_of(summaries: list[dict]) -> list[str]:
     return [f"`{c}`: {', '.join(sorted(t))}" for c, t in out.items()]
 
 
+COUNTED = ("stabilised_rate", "reached_50pct_rate", "reached_90pct_rate",
+           "reached_98pct_rate")
+
+
+def run_counts(rows: list[dict]) -> tuple[list[int], int]:
+    """Leaderboard rows pooled: the runs that stabilised and reached 50 / 90 / 98 %
+    (:data:`COUNTED`), and the runs (counts, so tasks of different sizes add up)."""
+    return ([sum(round(r[k] * r["runs"]) for r in rows) for k in COUNTED],
+            sum(r["runs"] for r in rows))
+
+
 def _counts(rows: list[dict]) -> str:
-    runs = sum(r["runs"] for r in rows)
-
-    def total(key: str) -> int:
-        return sum(round(r[key] * r["runs"]) for r in rows)
-
-    return (f"{total('stabilised_rate')} · {total('reached_50pct_rate')}/"
-            f"{total('reached_90pct_rate')}/{total('reached_98pct_rate')} of {runs}")
+    (stab, r50, r90, r98), runs = run_counts(rows)
+    return f"{stab} · {r50}/{r90}/{r98} of {runs}"
 
 
 def side_by_side(by: dict[str, list[dict]]) -> str:
@@ -324,14 +330,9 @@ def pooled(rows: list[dict]) -> str:
     lines = ["| method | start | stabilised | reached 50 % | reached 90 % | reached 98 % |",
              "|---|---|---|---|---|---|"]
     for method, start in keys:
-        mine = [r for r in rows if (r["method"], r["start"]) == (method, start)]
-        runs = sum(r["runs"] for r in mine)
-
-        def total(key: str, mine=mine) -> int:
-            return sum(round(r[key] * r["runs"]) for r in mine)
-
-        cells = [f"{total(k)}/{runs}" for k in ("stabilised_rate", "reached_50pct_rate",
-                                                 "reached_90pct_rate", "reached_98pct_rate")]
+        counts, runs = run_counts([r for r in rows
+                                   if (r["method"], r["start"]) == (method, start)])
+        cells = [f"{c}/{runs}" for c in counts]
         lines.append(f"| {md_cell(method)} | {md_cell(start)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
