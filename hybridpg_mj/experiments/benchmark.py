@@ -727,6 +727,17 @@ def sweep_budget(config: BenchmarkConfig) -> int:
     return sum(per_task * task_budget(config, t) for t in config.tasks)
 
 
+def sweep_work(config: BenchmarkConfig) -> float:
+    """Physics steps of one unit, estimated: every run's budget and the judging of its
+    iterates from the evaluation set (about as many again per state), times the card's
+    physics steps per control step (the double cart-pole and the Gymnasium cards take 5)."""
+    per_task = len(config.methods) * len(config.starts) * len(config.seeds) * config.runs
+    states = 1 if config.condition.initial.kind == "dirac" else config.condition.initial.states
+    return float(sum(per_task * task_budget(config, t) * (1 + states)
+                     * task_card(t).physics_steps
+                     for t in config.tasks))
+
+
 def sweep_samples(res: BenchmarkResult) -> tuple[int, None]:
     """The samples every run received; the verdict's judging is not counted here."""
     return int(sum(r.used.sum() for t in res.tasks for r in t.runs)), None
@@ -761,4 +772,5 @@ SPEC = Experiment(
                Shortcut("--threads", "threads", "rollout threads (default: all cores)",
                         bounds=(1, MAX_THREADS))),
     sweep=Sweepable(runs=run_count, per=lambda c: "per task, method, start and seed",
-                    budget=sweep_budget, samples=sweep_samples, rows=sweep_rows))
+                    budget=sweep_budget, samples=sweep_samples, rows=sweep_rows,
+                    work=sweep_work))

@@ -136,6 +136,9 @@ class Sweepable:
     """``rows(summary)``: the ``summary.parquet`` rows of one point's ``summary.json``
     object, each ``{"method", "ell", "task", "start", **metrics}`` (a key left out is
     null; the metric names are :data:`hybridpg_mj.files.sweepdir.METRICS`)."""
+    work: Callable[[Any], float] | None = None
+    """``work(config)``: an estimate of one unit's cost in any unit (physics steps), used
+    only to start the longest units first; ``None``: its ``budget``."""
 
 
 def method_rows(summary: Mapping) -> list[dict]:

@@ -32,7 +32,8 @@ model-free starting gains of a pendulum seed are one sequential draw.  A leaderb
 taken over every run on it, so a unit must hold all of a task's methods and seeds.  A unit's
 result is a function of its config alone (not of the backend, the worker count or the
 rollout threads), so any schedule gives the same ``summary.json`` (tested: 1 vs 2 workers,
-local vs Ray).
+local vs Ray).  The units start largest first, by their experiment's estimate of their cost
+(:func:`schedule`), so that the last unit to finish is a short one.
 
 **The directory** (written incrementally, so not swapped in whole like ``ResultsDir``)::
 
@@ -110,6 +111,18 @@ def sample_budget(kind: str, config: Any) -> int:
     return experiments.load(kind).sweep.budget(config)
 
 
+def unit_work(kind: str, config: Any) -> float:
+    """The estimated cost of one unit (its experiment's ``sweep.work``, else its budget)."""
+    sweep = experiments.load(kind).sweep
+    return float(sweep.work(config) if sweep.work is not None else sweep.budget(config))
+
+
+def schedule(units: list[Unit]) -> list[Unit]:
+    """``units`` in the order a sweep starts them: the largest estimated cost first (ties in
+    the file's order), so that no long unit is left to run alone at the end."""
+    return sorted(units, key=lambda u: -u.work)
+
+
 def load_plan(path: Path) -> Plan:
     """Read and validate a sweep file; every unit's config is resolved and validated."""
     path = Path(path)
@@ -172,7 +185,7 @@ def load_plan(path: Path) -> Plan:
             doc = {"experiment": kind, **to_dict(config)}
             uid = f"e{i + 1:02d}-p{j + 1:04d}-{_digest(doc)[:10]}"
             units.append(Unit(uid, kind, i, name, j, point, overrides, doc,
-                              sample_budget(kind, config)))
+                              sample_budget(kind, config), unit_work(kind, config)))
             if len(units) > MAX_UNITS:
                 raise InputError(f"{where}: more than {MAX_UNITS} units")
     return Plan(path, text, units)
@@ -258,7 +271,7 @@ def run_sweep(plan: Plan, out: Path, *, resume: bool = False, force: bool = Fals
         raise InputError("--ray-address needs --backend ray")
     d = SweepDir(out, plan, resume, force, tabulates=experiments.sweep_rows)
     try:
-        todo = [u for u in plan.units if u.id not in d.done]
+        todo = schedule([u for u in plan.units if u.id not in d.done])
         if not quiet and d.done:
             print(f"resuming {d.out}: {len(d.done)} of {len(plan.units)} units done, "
                   f"{len(todo)} to run", file=sys.stderr)

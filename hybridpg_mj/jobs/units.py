@@ -32,6 +32,9 @@ class Unit:
     """The ``config.json`` document: ``{"experiment": kind, **config}``."""
     sample_budget: int
     """Search samples if no run stops early (evaluation rollouts not counted)."""
+    work: float = 0.0
+    """Estimated cost (:attr:`~hybridpg_mj.experiments.protocol.Sweepable.work`): a sweep
+    starts the largest first; it changes no result."""
 
 
 

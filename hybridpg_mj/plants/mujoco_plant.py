@@ -345,6 +345,28 @@ _ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 """The joint types that can be state coordinates (hinge first)."""
 
 
+def skip_idle_stages(m: mujoco.MjModel) -> None:
+    """Switch off the stages of ``mj_step`` that can never act on ``m``: collision detection
+    when no two geoms can collide (no geom has both a non-zero ``contype`` and a partner
+    whose ``conaffinity`` matches, and no explicit ``<pair>``), and the constraint solver
+    when, besides, nothing else makes a constraint (no equality, no limited joint or tendon,
+    no friction loss, no flex).  Such a stage finds nothing and changes no number (the
+    engine's trajectories are bit-identical, tests/core/test_task_plants.py); skipping it makes
+    each step about a quarter cheaper on the cart-poles."""
+    D = mujoco.mjtDisableBit
+    contype, conaffinity = m.geom_contype, m.geom_conaffinity
+    can_collide = m.npair > 0 or bool(
+        m.ngeom and (np.bitwise_and.outer(contype, conaffinity) != 0).any())
+    if can_collide:
+        return
+    m.opt.disableflags |= int(D.mjDSBL_CONTACT)
+    limited = (m.njnt and np.any(m.jnt_limited)) or (m.ntendon and np.any(m.tendon_limited))
+    friction = (m.nv and np.any(m.dof_frictionloss)) or (
+        m.ntendon and np.any(m.tendon_frictionloss))
+    if not (m.neq or limited or friction or m.nflex):
+        m.opt.disableflags |= int(D.mjDSBL_CONSTRAINT)
+
+
 class MujocoPlant(Plant):
     """A MuJoCo model as a plant: state ``[qpos − qpos_eq, qvel]`` of ``joints``, input
     ``ctrl − ctrl_eq`` of ``actuators``.
@@ -394,6 +416,7 @@ class MujocoPlant(Plant):
         self._set_integration(dt, integrator, where)
         if edit is not None:
             edit(m)
+        skip_idle_stages(m)
         self._check_actuation(frame_skip, where)
         jids, aids = self._state_and_input(joints, actuators, where)
         self.dt = float(m.opt.timestep) * self.frame_skip

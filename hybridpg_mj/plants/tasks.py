@@ -126,6 +126,12 @@ class TaskCard:
     whose actuator does not saturate (the rollout engine does not clip at it; ``None``:
     the actuator's own limits, or an unbounded box)."""
 
+    @property
+    def physics_steps(self) -> int:
+        """Simulator steps per control step (the MJCF's frame skip; 1 for the analytic
+        plant)."""
+        return self.source.frame_skip if self.source is not None else 1
+
     def weights(self, n: int, p: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """The diagonals of Q ``(n,)`` and R ``(p,)``: the card's, or ones."""
         return (tuple(self.q) if self.q is not None else (1.0,) * n,

@@ -7,6 +7,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -199,3 +200,39 @@ def test_plants_command_lists_every_card(capsys):
     assert [c["name"] for c in cards] == list(TASKS)
     dc = next(c for c in cards if c["name"] == "double-cartpole")
     assert dc["n"] == 6 and dc["state"][2] == "hinge2 [rad]"
+
+
+@pytest.mark.parametrize("name", [n for n, c in TASKS.items() if c.source is not None])
+def test_skipped_idle_stages_change_no_number(name):
+    """A card's plant skips collision detection only if no two geoms can collide, and the
+    constraint solver only if nothing can make a constraint (checked here from the model's
+    own arrays; a flag the MJCF sets itself is its own); our two models skip both.  The
+    closed loop from four states, one of which fails, is bit-identical to the same plant
+    with the MJCF's own flags."""
+    _needs(name)
+    plant = make_plant(name)
+    m = plant.model
+    D = mujoco.mjtDisableBit
+    own = mujoco.MjModel.from_xml_path(str(TASKS[name].source.locate())).opt.disableflags
+    added = m.opt.disableflags & ~own & ~int(D.mjDSBL_AUTORESET)
+    collide = not own & D.mjDSBL_CONTACT and (m.npair > 0 or any(
+        m.geom_contype[i] & m.geom_conaffinity[j]
+        for i in range(m.ngeom) for j in range(m.ngeom)))
+    constrained = collide or m.neq > 0 or bool(np.any(m.jnt_limited)) or \
+        bool(np.any(m.dof_frictionloss))
+    assert not (added & D.mjDSBL_CONTACT and collide)
+    assert not (added & D.mjDSBL_CONSTRAINT and constrained)
+    if name in ("cartpole", "double-cartpole"):
+        assert added == D.mjDSBL_CONTACT | D.mjDSBL_CONSTRAINT
+    full = make_plant(name)
+    full.model.opt.disableflags &= ~added
+    A, B = linearize(plant)
+    K = np.repeat(lqr(A, B, np.eye(plant.n), np.eye(plant.p)).K[None], 4, axis=0)
+    x0 = np.array(TASKS[name].x0)[None] * np.array([1.0, 2.0, 4.0, 40.0])[:, None]
+    runs = [evaluate(p, K, x0, 400, np.eye(plant.n), np.eye(plant.p), trajectories=t,
+                     threads=1) for p in (plant, full) for t in (False, True)]
+    for a, b in ((runs[0], runs[2]), (runs[1], runs[3])):
+        np.testing.assert_array_equal(a.truncated, b.truncated)
+        np.testing.assert_array_equal(a.diverged, b.diverged)
+    np.testing.assert_array_equal(runs[1].X, runs[3].X)
+    assert runs[0].diverged.any() or not runs[0].stabilised.all()

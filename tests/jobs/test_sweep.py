@@ -15,6 +15,8 @@ import pytest
 from hybridpg_mj.__main__ import main
 from hybridpg_mj.jobs import sweep
 
+ROOT = Path(__file__).resolve().parents[2]
+
 ISSUE_EXAMPLE = """\
 [[experiment]]
 kind = "pendulum"
@@ -74,6 +76,23 @@ def test_issue_example_plans_as_written(tmp_path, capsys):
         (5e-4, 1e-3), (5e-4, 1e-2), (1e-3, 1e-3), (1e-3, 1e-2)}
     assert all(u.config["plant"] == "cartpole" and u.config["seed"] == 3 for u in units)
 
+
+
+def test_the_leaderboard_starts_its_longest_units_first():
+    """The schedule is a permutation of the plan: the units that judge from an evaluation
+    set on the 5-substep cards come before any cart-pole unit, ties in the file's order."""
+    plan = sweep.load_plan(ROOT / "runners" / "leaderboard.toml")
+    order = sweep.schedule(list(plan.units))
+    assert sorted(u.id for u in order) == sorted(u.id for u in plan.units)
+    works = [u.work for u in order]
+    assert works == sorted(works, reverse=True)
+    heavy = [i for i, u in enumerate(order) if u.grid["tasks"][0] in (
+        "double-cartpole", "gym-inverted-double-pendulum") and u.grid["condition"] != "paper"]
+    light = [i for i, u in enumerate(order) if u.grid["tasks"][0].startswith("cartpole")]
+    assert len(heavy) == 6 and len(light) == 8 and max(heavy) < min(light)
+    for a, b in zip(order, order[1:], strict=False):
+        if a.work == b.work:
+            assert plan.units.index(a) < plan.units.index(b)
 
 BAD = {
     "unknown key": ('[[experiment]]\nkind = "pendulum"\nplnt = "cartpole"\n', "plnt"),
