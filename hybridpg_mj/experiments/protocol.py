@@ -198,6 +198,9 @@ def resolve_config(exp: Experiment, preset: str, config_file: Path | None,
             # a config.json names its model relative to itself
             data["model"] = str((Path(config_file).parent / model).resolve())
         kind = data.pop("experiment", exp.name)
+        if isinstance(kind, list):  # a sweep file's [[experiment]] tables
+            raise InputError(f"--config {config_file} is a sweep file (its [[experiment]] "
+                             f"tables): run it with hybridpg sweep {config_file}")
         if kind != exp.name:
             raise InputError(f"--config {config_file} is a {kind!r} config, not {exp.name!r}")
     short = nest({k: v for k, v in shortcuts.items() if v is not None})

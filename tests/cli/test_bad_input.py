@@ -12,6 +12,7 @@ import dataclasses
 import io
 import os
 import typing
+from pathlib import Path
 
 import pytest
 
@@ -112,6 +113,8 @@ def other_cases(tmp) -> list[tuple[list[str], str]]:
             ([name, "--set", f"{key}=wrong", "--set", f"{key}.model.errors.pole_mass=-1",
               "--print-config"], "pole_mass"),
             ([name, "--set", f"{key}.noise.process=NaN", "--print-config"], "process"),
+            ([name, "--config", str(Path(__file__).parents[2] / "runners" / "leaderboard.toml"),
+              "--print-config"], "hybridpg sweep"),
         ]
     for name in ("pendulum", "mismatch"):
         cases += [
