@@ -59,6 +59,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(table(done.summary))
         print(f"sweep: {done.out}/summary.json ({done.ran} units run, "
               f"{done.resumed} resumed, {done.wall_s:.1f} s)")
+    if done.mujoco_warnings:
+        print(f"hybridpg: notice: MuJoCo warned {done.mujoco_warnings} times in the units' "
+              f"workers: simulations of failing gains, each counted as diverged",
+              file=sys.stderr)
     for p in done.failed:
         print(f"hybridpg: unit {p['unit']} ({p['name']}) failed: {p['error']}",
               file=sys.stderr)

@@ -62,6 +62,18 @@ def _run_one(item: tuple[Unit, int | None, bool]) -> tuple[str, dict]:
     return unit.id, execute_unit(unit.kind, unit.config, threads, cache=cache)
 
 
+def _run_in_worker(item: tuple[Unit, int | None, bool]) -> tuple[str, dict]:
+    """:func:`_run_one` in a worker process: MuJoCo's warnings (one line per failing gain
+    on the worker's stdout otherwise) are counted into the unit's timing instead; the
+    command prints one notice for the sweep."""
+    from hybridpg_mj.plants.mujoco_plant import collected_warnings
+
+    with collected_warnings() as seen:
+        uid, result = _run_one(item)
+    result["timing"]["mujoco_warnings"] = len(seen)
+    return uid, result
+
+
 def _watch_parent() -> None:
     """In a worker: exit when the parent process is gone (it was killed)."""
     parent = os.getppid()
@@ -84,7 +96,7 @@ def _serve(conn) -> None:
             return
         if item is None:
             return
-        conn.send(_run_one(item))
+        conn.send(_run_in_worker(item))
 
 
 def died(unit: Unit, how: str) -> dict:
@@ -252,7 +264,7 @@ class RayBackend:
             started = True
         self.startup_s = time.perf_counter() - t0
         try:
-            task = ray.remote(num_cpus=self.threads, max_retries=0)(_run_one)
+            task = ray.remote(num_cpus=self.threads, max_retries=0)(_run_in_worker)
             pending = {task.remote((u, self.threads, self.cache)): u for u in units}
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)

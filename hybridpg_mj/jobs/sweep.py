@@ -242,6 +242,9 @@ class SweepOutcome:
     resumed: int
     """Units found done in ``out`` (``resume``)."""
     wall_s: float
+    mujoco_warnings: int = 0
+    """MuJoCo's warnings in the units this call ran in worker processes (each a simulation
+    of a failing gain, counted as diverged)."""
 
     @property
     def failed(self) -> list[dict]:
@@ -289,12 +292,14 @@ def run_sweep(plan: Plan, out: Path, *, resume: bool = False, force: bool = Fals
             progress.close()
         wall = time.perf_counter() - t0
         ran = [d.done[u.id]["timing"] for u in todo]
+        warned = sum(t.get("mujoco_warnings", 0) for t in ran)
         summary = d.finish({
             "backend": backend, **runner.describe(), "wall_s": wall,
             "units_run": len(todo), "units_skipped": len(plan.units) - len(todo),
             "samples": sum(t["samples"] for t in ran),
             "eval_samples": sum(t["eval_samples"] or 0 for t in ran),
-            "unit_wall_s_sum": sum(t["wall_s"] for t in ran)}, experiments.sweep_rows)
+            "unit_wall_s_sum": sum(t["wall_s"] for t in ran),
+            "mujoco_warnings": warned}, experiments.sweep_rows)
     finally:
         d.close()
-    return SweepOutcome(d.out, summary, len(todo), len(plan.units) - len(todo), wall)
+    return SweepOutcome(d.out, summary, len(todo), len(plan.units) - len(todo), wall, warned)

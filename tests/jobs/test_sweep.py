@@ -300,6 +300,32 @@ def test_plot_of_a_sweep_refuses_a_link_a_copy_and_a_held_lock(tiny, tmp_path, c
     assert main(["sweep", str(tiny), "--out", str(out), "--force", "--quiet"]) == 0
 
 
+def test_a_workers_mujoco_warnings_are_counted_not_printed(monkeypatch, capfd):
+    """In a worker, each MuJoCo warning (a failing gain's blown-up acceleration) is counted
+    into the unit's timing and nothing is printed; the callback before is put back."""
+    import mujoco
+
+    from hybridpg_mj.jobs import backends
+    from hybridpg_mj.plants import model_path
+
+    def blows_up(kind, config, threads, cache=True):
+        m = mujoco.MjModel.from_xml_path(str(model_path("double_cartpole.xml")))
+        for _ in range(3):
+            d = mujoco.MjData(m)
+            d.qvel[:] = 1e300
+            mujoco.mj_step(m, d)
+        return {"summary": None, "error": None, "timing": {"wall_s": 0.0}}
+
+    monkeypatch.setattr(backends, "execute_unit", blows_up)
+    before = mujoco.get_mju_user_warning()
+    unit = sweep.Unit("u", "benchmark", 0, "x", 0, {}, {}, {}, 0)
+    uid, record = backends._run_in_worker((unit, 1, True))
+    assert uid == "u" and record["timing"]["mujoco_warnings"] == 3
+    assert mujoco.get_mju_user_warning() is before
+    out, err = capfd.readouterr()
+    assert "WARNING" not in out + err
+
+
 def test_a_killed_worker_fails_its_unit_and_the_sweep_goes_on(tiny, tmp_path):
     """SIGKILL of a worker (as the OOM killer would): its unit is failed with the reason,
     the others finish, the lock is released, exit status 3; --resume runs it again.
