@@ -393,11 +393,15 @@ def run_method(setup: TaskSetup, spec: MethodSpec | None, choice: MethodChoice,
                            s_.seeds, s_.index, s_.problem), {"error": why}
     s = method_settings(spec, choice, s_.T, s_.task)
     rngs = generators(s_.labels, s_.seeds, s_.index)
+    # common random numbers: every method's runs read their draws from fresh streams, so
+    # run j's k-th rollout sees the same x0 and noise whichever methods ran before
+    problem = s_.problem if s_.problem.streams is None else dataclasses.replace(
+        s_.problem, streams=streams(s_.labels, s_.seeds, s_.index))
     if spec.batched is not None:
-        res = batched_runs(spec, s_.problem, s_.starts, s_.budget, s, rngs)
+        res = batched_runs(spec, problem, s_.starts, s_.budget, s, rngs)
     else:
         target = method_registry()[choice.name][0] if is_plug_in(choice.name) else None
-        res = protocol_runs(spec, s_.problem, s_.starts, s_.budget, s, rngs, s_.T, s_.task,
+        res = protocol_runs(spec, problem, s_.starts, s_.budget, s, rngs, s_.T, s_.task,
                             streams(s_.labels, s_.seeds, s_.index), target=target,
                             limits=Limits(config.time_limit_s,
                                           int(config.memory_limit_gib * 2**30)),

@@ -109,32 +109,41 @@ def test_samples_to_98_are_the_evaluations_times_T(name, audit):
 
 def test_rollouts_share_draws_across_methods_and_the_evaluation_set_is_fixed(monkeypatch):
     """Common random numbers: run j's k-th rollout sees the same x0 and noise whatever the
-    method; every method and seed is judged on the same evaluation set."""
+    method and whichever methods ran before it in the same leaderboard (a baseline in
+    threads, the batched search); every method and seed is judged on the same evaluation
+    set."""
     seen: dict[str, list] = {}
-    original = Problem.rollouts
+    original, run_method = Problem.draws, benchmark.run_method
+    current = [""]
 
-    def record(self, runs, K, x0, T, noise=None):
-        seen.setdefault(current[0], []).append((np.asarray(x0).copy(), noise))
-        return original(self, runs, K, x0, T, noise)
+    def record(self, run, rng, k, T):
+        d = original(self, run, rng, k, T)
+        if run == 0:
+            seen.setdefault(current[0], []).append(d)
+        return d
 
-    monkeypatch.setattr(Problem, "rollouts", record)
-    current = ["nelder-mead"]
-    a = benchmark.run_benchmark(_config("spread+noisy", methods=[{"name": "nelder-mead"}],
-                                        seeds=[0], runs=1, starts=["k_lin"], budget=6000))
-    current[0] = "random-search"
+    def named(setup, spec, choice, config):
+        current[0] = choice.name
+        return run_method(setup, spec, choice, config)
+
     b = benchmark.run_benchmark(_config("spread+noisy", methods=[{"name": "random-search"}],
+                                        seeds=[0], runs=1, starts=["k_lin"], budget=6000))
+    monkeypatch.setattr(Problem, "draws", record)
+    monkeypatch.setattr(benchmark, "run_method", named)
+    names = ["nelder-mead", "random-search", "zo"]
+    a = benchmark.run_benchmark(_config("spread+noisy", methods=[{"name": n} for n in names],
                                         seeds=[0], runs=1, starts=["k_lin"], budget=6000))
 
     def stream(name):
-        x0 = np.concatenate([x for x, _ in seen[name]])
-        sensor = np.concatenate([n[0] for _, n in seen[name]])
-        process = np.concatenate([n[1] for _, n in seen[name]])
-        return x0, sensor, process
+        return [np.concatenate([getattr(d, f) for d in seen[name]])
+                for f in ("x0", "sensor", "process")]
 
-    for x, y in zip(stream("nelder-mead"), stream("random-search"), strict=True):
-        k = min(len(x), len(y))
-        assert k >= 8
-        np.testing.assert_array_equal(x[:k], y[:k])
+    assert set(seen) == set(names)
+    for name in names[1:]:
+        for x, y in zip(stream(names[0]), stream(name), strict=True):
+            k = min(len(x), len(y))
+            assert k >= 4
+            np.testing.assert_array_equal(x[:k], y[:k])
     x0 = stream("nelder-mead")[0]
     assert len(np.unique(x0, axis=0)) == len(x0)  # one fresh draw per rollout
     states = a.tasks[0].states
@@ -143,6 +152,9 @@ def test_rollouts_share_draws_across_methods_and_the_evaluation_set_is_fixed(mon
     initial = initial_of(ConditionConfig(name="s", initial=InitialConfig(kind="box")),
                          np.array(c.x0), np.array(c.spread))
     np.testing.assert_array_equal(states, evaluation_set(initial, 8))
+    # and so a method's runs are those it makes alone
+    for r, s in ((a.tasks[0].runs[1], b.tasks[0].runs[0]),):
+        np.testing.assert_array_equal(r.K_final, s.K_final)
 
 
 def test_noise_never_enters_c_or_the_verdict():
@@ -255,3 +267,19 @@ def test_the_built_in_search_gets_the_settings_hybridpg_pendulum_gives_it_on_eve
     assert mine.T == 600 and mine.horizon_s is None
     theirs = dataclasses.replace(tc.search, T=600, horizon_s=None)
     assert mine == theirs
+
+
+def test_a_methods_rows_do_not_depend_on_the_other_methods_of_its_unit():
+    """The README's table joins two sweeps of one grid (leaderboard.toml and
+    leaderboard_more.toml): a method's runs, and with a ``C*`` from the multistart its
+    leaderboard rows, are the same alone as beside other methods, under a condition with
+    common random numbers."""
+    both = benchmark.summary(benchmark.run_benchmark(_config(
+        "spread+noisy", tasks=["cartpole-analytic"], seeds=[1], budget=4 * 4800,
+        methods=[{"name": "random-search"}, {"name": "zo"}])))
+    alone = benchmark.summary(benchmark.run_benchmark(_config(
+        "spread+noisy", tasks=["cartpole-analytic"], seeds=[1], budget=4 * 4800,
+        methods=[{"name": "zo"}])))
+    assert both["tasks"]["cartpole-analytic"]["k_star_start"] == "K_lin"
+    assert [r for r in both["leaderboard"] if r["method"] == "zo"] == alone["leaderboard"]
+    assert len(alone["leaderboard"]) == 2
