@@ -395,14 +395,15 @@ def run_method(setup: TaskSetup, spec: MethodSpec | None, choice: MethodChoice,
     rngs = generators(s_.labels, s_.seeds, s_.index)
     # common random numbers: every method's runs read their draws from fresh streams, so
     # run j's k-th rollout sees the same x0 and noise whichever methods ran before
+    fresh = streams(s_.labels, s_.seeds, s_.index)
     problem = s_.problem if s_.problem.streams is None else dataclasses.replace(
-        s_.problem, streams=streams(s_.labels, s_.seeds, s_.index))
+        s_.problem, streams=fresh)
     if spec.batched is not None:
         res = batched_runs(spec, problem, s_.starts, s_.budget, s, rngs)
     else:
         target = method_registry()[choice.name][0] if is_plug_in(choice.name) else None
         res = protocol_runs(spec, problem, s_.starts, s_.budget, s, rngs, s_.T, s_.task,
-                            streams(s_.labels, s_.seeds, s_.index), target=target,
+                            fresh, target=target,
                             limits=Limits(config.time_limit_s,
                                           int(config.memory_limit_gib * 2**30)),
                             condition=config.condition)
@@ -726,18 +727,21 @@ def task_budget(config: BenchmarkConfig, task: str) -> int:
     return search.M * search.rollouts_per_iteration * search.T
 
 
+def runs_per_task(config: BenchmarkConfig) -> int:
+    """Runs of one task: methods × starts × seeds × runs."""
+    return len(config.methods) * len(config.starts) * len(config.seeds) * config.runs
+
+
 def sweep_budget(config: BenchmarkConfig) -> int:
-    per_task = len(config.methods) * len(config.starts) * len(config.seeds) * config.runs
-    return sum(per_task * task_budget(config, t) for t in config.tasks)
+    return sum(runs_per_task(config) * task_budget(config, t) for t in config.tasks)
 
 
 def sweep_work(config: BenchmarkConfig) -> float:
     """Physics steps of one unit, estimated: every run's budget and the judging of its
     iterates from the evaluation set (about as many again per state), times the card's
     physics steps per control step (the double cart-pole and the Gymnasium cards take 5)."""
-    per_task = len(config.methods) * len(config.starts) * len(config.seeds) * config.runs
     states = 1 if config.condition.initial.kind == "dirac" else config.condition.initial.states
-    return float(sum(per_task * task_budget(config, t) * (1 + states)
+    return float(sum(runs_per_task(config) * task_budget(config, t) * (1 + states)
                      * task_card(t).physics_steps
                      for t in config.tasks))
 
